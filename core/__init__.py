@@ -1,0 +1,1 @@
+"""tribodyn.core: the solver library (numpy/scipy/numba, no ROS)."""

@@ -1,0 +1,1 @@
+"""tribodyn.ros_nodes: thin rclpy nodes over tribodyn.core."""

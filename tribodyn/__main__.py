@@ -1,0 +1,3 @@
+from tribodyn.cli import main
+
+raise SystemExit(main())
