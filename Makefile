@@ -12,7 +12,7 @@ $(VENV)/bin/python:
 
 # Reinstall when the dependency list changes.
 $(STAMP): pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install -q -e '.[test,report]'
+	$(PY) -m pip install -q -e '.[test,report,cluster]'
 	$(PY) -m pip install -q -r msgs_schema/build-requirements.txt
 	touch $@
 

@@ -1,0 +1,170 @@
+"""The tribo-dynamic loop of Fig. 3 / Eq. 12: dynamics <-> EHL until the mesh force converges.
+
+Start with Fs = Fr = cm = 0; solve the periodic dynamics; build the tooth-pair kinematics
+(W_T, u1, u2, R1, R2); run one EHL engagement; feed Fs, Fr, cm back; repeat until
+sum|Wm^k - Wm^(k-1)| / sum|Wm^k| < e over the mesh positions of one cycle.
+
+One tooth engagement serves all pairs: in periodic steady state pair j at cycle position tau is
+at engagement position s = tau + j, so the dynamics samples the single engagement's Fs, Fr, cm
+at those shifted positions (`PairLubrication.at`, used in core/dynamics.py).
+
+`dynamics_step` and `ehl_step` are the two halves the ROS nodes exchange over topics; calling
+them in this order in one process is `solve_coupled`, the in-process reference.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import Config
+from .exchange import PairKinematics, PairLubrication
+
+
+def dynamics_step(cfg: Config, lubrication: PairLubrication | None, previous=None):
+    """Periodic steady state for given friction/damping -> (DynamicsResult, PairKinematics)."""
+    from .dynamics import pair_kinematics, solve_periodic
+    initial = None if previous is None else previous.initial_state
+    result = solve_periodic(cfg, lubrication, initial_state=initial)
+    return result, pair_kinematics(cfg, result)
+
+
+def ehl_step(cfg: Config, kin: PairKinematics, snapshots: int = 0, progress=None):
+    """One transient EHL engagement -> (EngagementResult, PairLubrication on the dynamics' grid)."""
+    from .ehl import solve_engagement
+    eng = solve_engagement(kin, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl,
+                           snapshots=snapshots, progress=progress)
+    return eng, eng.to_lubrication(kin.engagement_position)
+
+
+def mesh_force_residual(wm_new, wm_old) -> float:
+    """Eq. 12: sum |Wm^k - Wm^(k-1)| / sum |Wm^k| over the mesh positions of one cycle."""
+    wm_new, wm_old = np.asarray(wm_new, float), np.asarray(wm_old, float)
+    den = float(np.sum(np.abs(wm_new)))
+    return float(np.sum(np.abs(wm_new - wm_old)) / den) if den > 0 else float("inf")
+
+
+def relax(new: PairLubrication, old: PairLubrication | None, relaxation: float) -> PairLubrication:
+    """Under-relaxed lubrication (relaxation = 1: none, the default)."""
+    if old is None or relaxation >= 1.0:
+        return new
+    w = relaxation
+    return PairLubrication(new.engagement_position,
+                           w * new.mesh_damping_ns_per_m + (1 - w) * old.mesh_damping_ns_per_m,
+                           w * new.sliding_friction_n + (1 - w) * old.sliding_friction_n,
+                           w * new.rolling_friction_n + (1 - w) * old.rolling_friction_n)
+
+
+@dataclass(frozen=True)
+class PairHistories:
+    """Per tooth pair over one mesh cycle (rows: pair j = 0, 1, ...; NaN-free, 0 out of contact)."""
+    tooth_force_n: np.ndarray
+    sliding_friction_n: np.ndarray
+    rolling_friction_n: np.ndarray
+    mesh_damping_ns_per_m: np.ndarray
+    f1_n: np.ndarray
+    f2_n: np.ndarray
+    in_contact: np.ndarray
+
+
+@dataclass(frozen=True)
+class CoupledResult:
+    """A converged (or honestly not converged) tribo-dynamic operating point."""
+    converged: bool
+    iterations: int                     # EHL engagements solved
+    residual_history: tuple             # Eq. 12 residual after each EHL feedback
+    tolerance: float
+    dynamics: object                    # DynamicsResult (core.dynamics)
+    kinematics: PairKinematics
+    engagement: object | None           # EngagementResult of the last EHL solve (None if uncoupled)
+    lubrication: PairLubrication
+    pairs: PairHistories
+    config: Config = field(repr=False)
+    coupled: bool = True
+
+    @property
+    def residual(self) -> float:
+        return self.residual_history[-1] if self.residual_history else 0.0
+
+    def summary(self) -> dict:
+        d = self.dynamics
+        rms = d.rms
+        op = self.config.operating
+        return {
+            "converged": bool(self.converged), "iterations": int(self.iterations),
+            "residual": float(self.residual), "tolerance": self.tolerance,
+            "residual_history": [float(r) for r in self.residual_history],
+            "dte_rms_m": float(rms["dte_rms_m"]), "fby_rms_n": float(rms["fby_rms_n"]),
+            "fbx_rms_n": float(rms["fbx_rms_n"]), "harmonics": int(self.config.dynamics.harmonics),
+            "cm_max_ns_per_m": float(np.max(self.lubrication.mesh_damping_ns_per_m)),
+            "contact_loss": float(d.contact_loss), "back_contact": float(d.back_contact),
+            "coupled": self.coupled, "friction_form": self.config.ehl.friction_form,
+            "mesh_frequency_hz": op.mesh_frequency_hz, "torque_nm": op.torque_nm,
+            "temperature_c": op.temperature_c, "rq_m": self.config.roughness.rq_m,
+        }
+
+
+def pair_histories(dyn, lub: PairLubrication, engagement=None) -> PairHistories:
+    """Fs, Fr, cm, F1, F2 and W_T per pair over the cycle, from the single engagement."""
+    tau = np.asarray(dyn.cycle_position)
+    n_pairs = dyn.tooth_force_n.shape[0]
+    rows = {k: [] for k in ("fs", "fr", "cm", "f1", "f2")}
+    for j in range(n_pairs):
+        s = tau + j
+        cm, fs, fr = lub.at(s)
+        rows["cm"].append(cm); rows["fs"].append(fs); rows["fr"].append(fr)
+        if engagement is not None:
+            g = np.asarray(engagement.engagement_position)
+            inside = (s >= g[0]) & (s <= g[-1])
+            rows["f1"].append(np.where(inside, np.interp(s, g, engagement.f1_n), 0.0))
+            rows["f2"].append(np.where(inside, np.interp(s, g, engagement.f2_n), 0.0))
+        else:
+            rows["f1"].append(np.zeros_like(s)); rows["f2"].append(np.zeros_like(s))
+    mask = np.asarray(dyn.pair_in_contact, bool)
+    arr = {k: np.where(mask, np.array(v), 0.0) for k, v in rows.items()}
+    return PairHistories(np.asarray(dyn.tooth_force_n), arr["fs"], arr["fr"], arr["cm"], arr["f1"], arr["f2"], mask)
+
+
+def solve_uncoupled(cfg: Config, initial_state=None) -> CoupledResult:
+    """Dynamics alone (Fs = Fr = cm = 0), in the same result type."""
+    from .dynamics import pair_kinematics, solve_periodic
+    dyn = solve_periodic(cfg, None, initial_state=initial_state)
+    kin = pair_kinematics(cfg, dyn)
+    lub = PairLubrication.zero(kin.engagement_position)
+    return CoupledResult(True, 0, (), cfg.coupling.tolerance, dyn, kin, None, lub, pair_histories(dyn, lub),
+                         cfg, coupled=False)
+
+
+def solve_coupled(cfg: Config, progress=None, initial_state=None) -> CoupledResult:
+    """The Fig. 3 loop. Never marks a result converged unless the Eq. 12 residual < tolerance.
+
+    progress(iteration, residual) is called after every EHL feedback."""
+    opts = cfg.coupling
+    from .dynamics import pair_kinematics, solve_periodic
+    dyn = solve_periodic(cfg, None, initial_state=initial_state)
+    kin = pair_kinematics(cfg, dyn)
+    lub: PairLubrication | None = None
+    eng = None
+    history: list[float] = []
+    converged = False
+    for k in range(1, opts.max_iterations + 1):
+        eng, lub_new = ehl_step(cfg, kin)
+        lub = relax(lub_new, lub, opts.relaxation)
+        dyn_new, kin = dynamics_step(cfg, lub, previous=dyn)
+        r = mesh_force_residual(dyn_new.mesh_force_n, dyn.mesh_force_n)
+        history.append(r)
+        dyn = dyn_new
+        if progress is not None:
+            progress(k, r)
+        if not np.isfinite(r):
+            break
+        if r < opts.tolerance:
+            converged = True
+            break
+    return CoupledResult(converged, len(history), tuple(history), opts.tolerance, dyn, kin, eng, lub,
+                         pair_histories(dyn, lub, eng), cfg)
+
+
+def with_frequency(cfg: Config, mesh_frequency_hz: float) -> Config:
+    return cfg.replace(operating=dataclasses.replace(cfg.operating, mesh_frequency_hz=mesh_frequency_hz))
