@@ -1,0 +1,616 @@
+"""Transient mixed EHL line contact of one tooth pair (paper §2.2, Eq. 5-10; DESIGN §1, §5).
+
+Public API (the coupling code and the ROS nodes call exactly these):
+    solve_engagement(kin, lub, roughness, gear, options, snapshots=0, progress=None) -> EngagementResult
+    solve_steady_smooth(load_per_width_n_per_m, radius_m, rolling_speed_m_s, slide_roll, lub, gear, options)
+        -> SteadyEHLResult
+    EngagementResult.to_lubrication(s_grid) -> PairLubrication
+
+Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 > 0):
+- Grid: uniform, N nodes on -2.5 amax <= x <= 1.5 amax, amax the largest Hertz half-width of the
+  engagement; when the surfaces are rough N is raised until dx <= options.max_dx_m (the result
+  reports the N used in `grid_points` and says so in `notes`).
+- Film (Eq. 6): h = h0(t) + x^2/(2 Req(t)) + V(x, t) - S1(x - X1(t)) - S2(x - X2(t)), X_j = int u_j dt,
+  V = K p with K the plane-strain influence coefficients of piecewise-constant pressure cells
+  (both bodies, E'), K_ij = -(4 / (pi E')) int_cell_j ln|x_i - s| ds, evaluated by DC-FFT
+  (Liu, Wang & Liu 2000; 2N zero padding; kernel FFT computed once per grid).
+- Reynolds (Eq. 5a) in flux form, unified with the reduced equation (5b) as in Hu & Zhu (2000):
+      d/dx(f dp/dx) - ur d(rho h)/dx - d(rho h)/dt = 0,
+  f = rho h^3 / (12 eta*) = rho h^3 cosh(tau_m/tau0) / (12 eta), eta* = eta / sqrt(1 + (eta us / (tau0 h))^2),
+  f = 0 at contact nodes (h <= CONTACT_FILM_M): there the same discrete equation reduces to
+  ur d(rho h)/dx + d(rho h)/dt = 0 and the pressure follows from the elastic coupling h(p).
+  Discretisation: central second differences with mid-point f, first-order upwind wedge,
+  backward-Euler squeeze term (rho h)^n - (rho h)^(n-1) at fixed x.
+  Cavitation: p >= 0 by complementarity (a node with p = 0 and a non-positive residual is fixed at
+  p = 0, i.e. the Reynolds / Swift-Stieber condition).
+- Solution of each time step: Newton on (p, h0) with the exact Jacobian of the discrete system
+  J = A_p + A_h K (A_p, A_h tridiagonal: d residual / d p at fixed h and d residual / d h; K dense,
+  symmetric Toeplitz), bordered by the load balance dx sum p = W_T / b; the LU factorisation of J
+  is reused across iterations and time steps while the iteration contracts fast enough (chord /
+  modified Newton), refactorised otherwise. Convergence: max |dp| < 1e-7 p_H, load error < 1e-7,
+  else ConvergenceError (time step, residual).
+- Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
+  cell a step); smooth: dt = T_engagement / 256 (only the load, radii and speeds change).
+  options.steps_per_engagement > 0 overrides both.
+- Friction (Eq. 7-10, Eq. 10b read F2 = cm[...] + Fs + Fr), per pair, A = dx * face width; viscous
+  sums over film nodes only, boundary shear mu_b p over contact nodes only (Eq. 9 remark);
+  the boundary shear carries the sign of the sliding (u2 - u1):
+      cm = A sum eta*/h
+      Fs = A sum_contact mu_b p sgn(u2k - u1k) + A sum_film tau_c(u2k - u1k)
+      Fr = A sum_film (h/2) dp/dx
+      F1 = A sum_film [tau_c(u2 - u1) - (h/2) dp/dx] + A sum_contact mu_b p sgn(u2 - u1)
+      F2 = A sum_film [tau_c(u2 - u1) + (h/2) dp/dx] + A sum_contact mu_b p sgn(u2 - u1)
+  with tau_c(du) = eta* du / h ("paper", Eq. 7-8 as printed) or tau0 asinh(eta du / (tau0 h))
+  ("eyring"; DESIGN §1: the printed form caps the Couette stress near tau0). Fs uses the
+  kinematic velocities (u1k, u2k) so that F1 = cm [(u2 - u2k) - (u1 - u1k)] + Fs - Fr exactly for
+  the "paper" form (to first order for "eyring", whose slope d tau_c / d du is also eta*/h).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.fft as sfft
+import scipy.linalg as sla
+
+from . import hertz
+from .config import EHLOptions, GearPair, LubricantState, Roughness
+from .errors import ConvergenceError, InputError
+from .exchange import PairKinematics, PairLubrication
+from .lubricant import ROELANDS_LN_ETA_INF
+from .roughness import surface_profiles
+
+CONTACT_FILM_M = 5.0e-9          # film below which a node is an asperity contact (reduced Reynolds)
+NO_CONTACT_LOAD_FRACTION = 1e-3  # W_T below this fraction of the engagement's peak: teeth apart
+SMOOTH_STEPS = 256               # time steps of a smooth engagement (rule above)
+TOL_DP = 1e-7                    # Newton: max |dp| / p_H
+TOL_LOAD = 1e-7                  # Newton: |dx sum p - w| / w
+MAX_NEWTON = 60
+
+
+# ----------------------------------------------------------------------------------------------
+# grid and elastic deflection
+
+class Grid:
+    """Uniform grid on [-2.5 a, 1.5 a] and its influence coefficients (DC-FFT)."""
+
+    def __init__(self, amax_m: float, n: int, e_prime_pa: float):
+        self.n = int(n)
+        self.amax = float(amax_m)
+        self.x = np.linspace(-2.5 * amax_m, 1.5 * amax_m, self.n)
+        self.dx = float(self.x[1] - self.x[0])
+        self.e_prime = float(e_prime_pa)
+        d = np.arange(self.n) * self.dx
+        self.kern = _influence(d, self.dx, e_prime_pa)          # K[|i - j|]
+        circ = np.concatenate([self.kern, [0.0], self.kern[:0:-1]])
+        self.nfft = 2 * self.n
+        self.kf = sfft.rfft(circ)
+        self._dense = None
+
+    def deflect(self, p: np.ndarray) -> np.ndarray:
+        return sfft.irfft(sfft.rfft(p, self.nfft) * self.kf, self.nfft)[: self.n]
+
+    @property
+    def dense(self) -> np.ndarray:
+        if self._dense is None:
+            self._dense = sla.toeplitz(self.kern)
+        return self._dense
+
+
+def _influence(d: np.ndarray, dx: float, e_prime: float) -> np.ndarray:
+    def F(u):
+        au = np.abs(u)
+        return np.where(au > 0, u * np.log(np.where(au > 0, au, 1.0)) - u, 0.0)
+    return -(4.0 / (math.pi * e_prime)) * (F(d + 0.5 * dx) - F(d - 0.5 * dx))
+
+
+# ----------------------------------------------------------------------------------------------
+# lubricant fields
+
+@dataclass
+class _Lub:
+    eta0: float
+    ln_term: float
+    z: float
+    p0: float
+    rho0: float
+    tau0: float
+    mu_b: float
+
+    @staticmethod
+    def of(lub: LubricantState) -> "_Lub":
+        ln_term = math.log(lub.eta0_pa_s) + ROELANDS_LN_ETA_INF
+        return _Lub(lub.eta0_pa_s, ln_term, lub.alpha_per_pa * lub.roelands_p0_pa / ln_term, lub.roelands_p0_pa,
+                    lub.rho0_kg_m3, lub.eyring_stress_pa, lub.boundary_friction)
+
+    def eta(self, p):
+        q = 1.0 + np.maximum(p, 0.0) / self.p0
+        qz = q**self.z
+        eta = self.eta0 * np.exp(self.ln_term * (qz - 1.0))
+        dln = self.ln_term * self.z * qz / q / self.p0
+        return eta, dln
+
+    def rho(self, p):
+        pp = np.maximum(p, 0.0)
+        den = 5.9e8 + pp
+        return self.rho0 * (5.9e8 + 1.34 * pp) / den, self.rho0 * 0.34 * 5.9e8 / den**2
+
+
+@dataclass
+class _Step:
+    """Inputs of one time step."""
+    w: float          # load per unit width [N/m]
+    req: float
+    u1: float
+    u2: float
+    rough: np.ndarray  # S1 + S2 on the grid at this time
+    inv_dt: float     # 0: steady
+    m_old: np.ndarray | None  # (rho h) at the previous time, same x
+
+    @property
+    def ur(self):
+        return 0.5 * (self.u1 + self.u2)
+
+    @property
+    def us(self):
+        return self.u1 - self.u2
+
+
+class _Fields:
+    __slots__ = ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m")
+
+
+def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub) -> _Fields:
+    F = _Fields()
+    x = grid.x
+    h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
+    rho, drho = lb.rho(p)
+    eta, dlneta = lb.eta(p)
+    contact = h <= CONTACT_FILM_M
+    hp = np.where(contact, CONTACT_FILM_M, h)
+    s = eta * abs(st.us) / (lb.tau0 * hp)
+    s2 = s * s
+    sq = np.sqrt(1.0 + s2)
+    etas = eta / sq
+    f = np.where(contact, 0.0, rho * hp**3 / (12.0 * etas))
+    F.h, F.rho, F.drho, F.eta, F.dlneta, F.etas, F.contact = h, rho, drho, eta, dlneta, etas, contact
+    F.f = f
+    F.fh = f * (3.0 - s2 / (1.0 + s2)) / hp
+    F.fp = f * (drho / rho - dlneta / (1.0 + s2))
+    F.m = rho * h
+    return F
+
+
+def _residual(p, F: _Fields, st: _Step, dx: float) -> np.ndarray:
+    f, m = F.f, F.m
+    fe = 0.5 * (f[1:-1] + f[2:])
+    fw = 0.5 * (f[:-2] + f[1:-1])
+    R = np.empty_like(p)
+    R[0] = p[0]
+    R[-1] = p[-1]
+    R[1:-1] = (fe * (p[2:] - p[1:-1]) - fw * (p[1:-1] - p[:-2])) / dx**2 - st.ur * (m[1:-1] - m[:-2]) / dx
+    if st.inv_dt:
+        R[1:-1] -= (m[1:-1] - st.m_old[1:-1]) * st.inv_dt
+    return R
+
+
+def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
+    """Tridiagonal A_p (d R / d p at fixed h) and A_h (d R / d h) as (sub, diag, sup) rows."""
+    n = p.shape[0]
+    f, fh, fp, rho, drho, h = F.f, F.fh, F.fp, F.rho, F.drho, F.h
+    ur, idt = st.ur, st.inv_dt
+    dx2 = dx * dx
+    ap = np.zeros((3, n))
+    ah = np.zeros((3, n))
+    i = slice(1, n - 1)
+    dpe = (p[2:] - p[1:-1]) / dx2
+    dpw = (p[1:-1] - p[:-2]) / dx2
+    fe = 0.5 * (f[1:-1] + f[2:])
+    fw = 0.5 * (f[:-2] + f[1:-1])
+    c = ur / dx + idt
+    ap[0, i] = fw / dx2 - 0.5 * fp[:-2] * dpw + ur / dx * h[:-2] * drho[:-2]
+    ap[1, i] = -(fe + fw) / dx2 + 0.5 * fp[1:-1] * (dpe - dpw) - c * h[1:-1] * drho[1:-1]
+    ap[2, i] = fe / dx2 + 0.5 * fp[2:] * dpe
+    ah[0, i] = -0.5 * fh[:-2] * dpw + ur / dx * rho[:-2]
+    ah[1, i] = 0.5 * fh[1:-1] * (dpe - dpw) - c * rho[1:-1]
+    ah[2, i] = 0.5 * fh[2:] * dpe
+    ap[:, fixed] = 0.0
+    ah[:, fixed] = 0.0
+    ap[1, fixed] = 1.0
+    return ap, ah
+
+
+def _jacobian(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float) -> np.ndarray:
+    """Dense bordered Jacobian in scaled unknowns (dp / p_scale, dh0 / h_scale), rows not scaled."""
+    n = grid.n
+    K = grid.dense
+    J = np.empty((n + 1, n + 1))
+    Jp = J[:n, :n]
+    np.multiply(ah[1][:, None], K, out=Jp)
+    Jp[1:, :] += ah[0][1:, None] * K[:-1, :]
+    Jp[:-1, :] += ah[2][:-1, None] * K[1:, :]
+    idx = np.arange(n)
+    Jp[idx, idx] += ap[1]
+    Jp[idx[1:], idx[:-1]] += ap[0][1:]
+    Jp[idx[:-1], idx[1:]] += ap[2][:-1]
+    Jp *= p_scale
+    J[:n, n] = (ah[0] + ah[1] + ah[2]) * h_scale
+    J[n, :n] = grid.dx / w * p_scale
+    J[n, n] = 0.0
+    return J
+
+
+class _Solver:
+    """Newton / chord iteration for one time step with a reusable LU factorisation."""
+
+    def __init__(self, grid: Grid, lb: _Lub, p_scale: float, h_scale: float):
+        self.grid, self.lb = grid, lb
+        self.p_scale, self.h_scale = p_scale, h_scale
+        self.lu = None
+        self.row_scale = None
+        self.n_factor = 0
+        self.n_iter = 0
+        self.n_fft = 0
+
+    def _factor(self, p, F, st, fixed):
+        ap, ah = _bands(p, F, st, self.grid.dx, fixed)
+        J = _jacobian(ap, ah, self.grid, st.w, self.p_scale, self.h_scale)
+        rs = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
+        J *= rs[:, None]
+        self.lu = sla.lu_factor(J, overwrite_a=True, check_finite=False)
+        self.row_scale = rs
+        self.fixed = fixed.copy()
+        self.n_factor += 1
+
+    def solve(self, p, h0, st: _Step, where: str):
+        grid, lb = self.grid, self.lb
+        n, dx = grid.n, grid.dx
+        ps = self.p_scale
+        last_dp = math.inf
+        stalled = False
+        mx = eload = math.inf
+        for it in range(MAX_NEWTON):
+            F = _fields(p, h0, st, grid, lb)
+            self.n_fft += 1
+            R = _residual(p, F, st, dx)
+            fixed = (p <= 0.0) & (R <= 0.0)
+            fixed[0] = fixed[-1] = True
+            R[fixed] = p[fixed]
+            eload = (dx * p.sum() - st.w) / st.w
+            fresh = self.lu is None or stalled or not np.array_equal(fixed, self.fixed)
+            if fresh:
+                self._factor(p, F, st, fixed)
+            rhs = -np.concatenate([R, [eload]]) * self.row_scale
+            d = sla.lu_solve(self.lu, rhs, check_finite=False)
+            dp = d[:n] * ps
+            dh0 = d[n] * self.h_scale
+            mx = np.abs(dp).max() / ps
+            lam = 1.0 if mx < 0.5 else 0.5 / mx      # damping: no step above half the reference pressure
+            p = np.maximum(p + lam * dp, 0.0)
+            h0 = h0 + lam * dh0
+            self.n_iter += 1
+            eload = abs(dx * p.sum() - st.w) / st.w
+            if lam == 1.0 and mx < TOL_DP and eload < TOL_LOAD:
+                F = _fields(p, h0, st, grid, lb)
+                self.n_fft += 1
+                return p, h0, F, it + 1, mx, eload
+            stalled = (not fresh) and mx > 0.25 * last_dp   # the frozen Jacobian contracts too slowly
+            last_dp = mx
+        raise ConvergenceError(where, mx, f"Newton did not converge in {MAX_NEWTON} iterations; load error {eload:.2e}")
+
+
+# ----------------------------------------------------------------------------------------------
+# outputs
+
+@dataclass(frozen=True)
+class SteadyEHLResult:
+    h_central_m: float
+    h_min_m: float
+    p_max_pa: float
+    friction_coefficient: float
+    hertz_half_width_m: float
+    x_m: np.ndarray
+    p_pa: np.ndarray
+    h_m: np.ndarray
+    hertz_pressure_pa: float = 0.0
+    grid_points: int = 0
+    dx_m: float = 0.0
+    newton_iterations: int = 0
+    load_balance_error: float = 0.0
+    friction_form: str = "paper"
+
+
+@dataclass(frozen=True)
+class EngagementResult:
+    """One engagement from SAP to tip, at the EHL time steps (native resolution)."""
+    time_s: np.ndarray
+    engagement_position: np.ndarray     # s [mesh periods]
+    sliding_friction_n: np.ndarray      # Fs (10d)
+    rolling_friction_n: np.ndarray      # Fr (10e)
+    mesh_damping_ns_per_m: np.ndarray   # cm (10c)
+    f1_n: np.ndarray                    # F1 (9a) from the actual shear
+    f2_n: np.ndarray                    # F2 (9b)
+    h_min_m: np.ndarray                 # nan where the teeth are apart
+    h_central_m: np.ndarray
+    p_max_pa: np.ndarray
+    asperity_load_fraction: np.ndarray
+    load_balance_error: np.ndarray
+    in_contact: np.ndarray              # False where W_T ~ 0 (no EHL solve, zero outputs)
+    friction_form: str
+    grid_points: int
+    dx_m: float
+    dt_s: float
+    newton_iterations: np.ndarray
+    x_m: np.ndarray
+    snapshot_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    snapshot_p_pa: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    snapshot_h_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    friction_power_w: np.ndarray | None = None
+    notes: tuple = ()
+    elapsed_s: float = 0.0
+    factorizations: int = 0
+
+    def to_lubrication(self, s_grid) -> PairLubrication:
+        """cm, Fs, Fr resampled (linearly) onto the dynamics' engagement positions s_grid."""
+        s = np.asarray(s_grid, dtype=float)
+        g = self.engagement_position
+        inside = (s >= g[0] - 1e-12) & (s <= g[-1] + 1e-12)
+        def rs(a):
+            return np.where(inside, np.interp(s, g, a), 0.0)
+        return PairLubrication(s, np.maximum(rs(self.mesh_damping_ns_per_m), 0.0), rs(self.sliding_friction_n),
+                               rs(self.rolling_friction_n))
+
+
+def _couette(F: _Fields, du, lb: _Lub, form: str):
+    h = np.where(F.contact, CONTACT_FILM_M, F.h)
+    if form == "eyring":
+        return lb.tau0 * np.arcsinh(F.eta * du / (lb.tau0 * h))
+    return F.etas * du / h
+
+
+def _forces(p, F: _Fields, st: _Step, u1k: float, u2k: float, grid: Grid, lb: _Lub, face: float, form: str):
+    """(cm, Fs, Fr, F1, F2, friction power from the grid) for one solved step."""
+    area = grid.dx * face
+    film = ~F.contact & (p > 0)     # the pressurised film (cavitated zone carries no shear in Eq. 9)
+    film = ~F.contact
+    cont = F.contact
+    h = np.where(cont, CONTACT_FILM_M, F.h)
+    dpdx = np.gradient(p, grid.dx)
+    cm = area * np.sum((F.etas / h)[film])
+    du_k = u2k - u1k
+    du = st.u2 - st.u1
+    tb_k = lb.mu_b * p * np.sign(du_k)
+    tb = lb.mu_b * p * np.sign(du)
+    fs = area * (tb_k[cont].sum() + _couette(F, du_k, lb, form)[film].sum())
+    roll = 0.5 * h * dpdx
+    fr = area * roll[film].sum()
+    tc = _couette(F, du, lb, form)[film].sum()
+    f1 = area * (tc - roll[film].sum() + tb[cont].sum())
+    f2 = area * (tc + roll[film].sum() + tb[cont].sum())
+    # power dissipated, summed node by node: tau at the surfaces times their velocities
+    tv1 = np.where(film, _couette(F, du, lb, form) - roll, 0.0)
+    tv2 = np.where(film, _couette(F, du, lb, form) + roll, 0.0)
+    power = area * np.sum(tv2 * st.u2 - tv1 * st.u1 + np.where(cont, tb * du, 0.0))
+    return cm, fs, fr, f1, f2, power
+
+
+# ----------------------------------------------------------------------------------------------
+# steady smooth contact
+
+def _initial_guess(grid: Grid, w: float, req: float, ur: float, lub: LubricantState):
+    a = float(hertz.half_width(w, req, grid.e_prime))
+    p = hertz.pressure_distribution(grid.x, w, req, grid.e_prime)
+    p *= w / (grid.dx * p.sum())
+    hc, hmin = hertz.pan_hamrock_film(w, req, ur, lub.eta0_pa_s, lub.alpha_per_pa, grid.e_prime)
+    gap = grid.x**2 / (2 * req) + grid.deflect(p)
+    inside = np.abs(grid.x) < a
+    h0 = max(hc, 2 * CONTACT_FILM_M) - gap[inside].mean()
+    return p, h0, a
+
+
+def _steady_solve(grid: Grid, lb: _Lub, lub: LubricantState, w: float, req: float, u1: float, u2: float,
+                  rough: np.ndarray | None, where: str):
+    ur = 0.5 * (u1 + u2)
+    p, h0, a = _initial_guess(grid, w, req, ur, lub)
+    ph = float(hertz.max_pressure(w, req, grid.e_prime))
+    st = _Step(w, req, u1, u2, np.zeros(grid.n) if rough is None else rough, 0.0, None)
+    solver = _Solver(grid, lb, ph, a * a / req)
+    # continuation in speed from a thick-film start is not needed here: damped Newton from Hertz
+    p, h0, F, its, res, eload = solver.solve(p, h0, st, where)
+    return p, h0, F, its, eload, solver
+
+
+def solve_steady_smooth(load_per_width_n_per_m: float, radius_m: float, rolling_speed_m_s: float, slide_roll: float,
+                        lub: LubricantState, gear: GearPair, options: EHLOptions) -> SteadyEHLResult:
+    """Steady smooth isothermal line contact (slide_roll = us / ur)."""
+    from .errors import check_range
+    w = check_range("load_per_width_n_per_m", load_per_width_n_per_m, 0.0, 1e8, lo_open=True, unit="N/m")
+    r = check_range("radius_m", radius_m, 0.0, 10.0, lo_open=True, unit="m")
+    ur = check_range("rolling_speed_m_s", rolling_speed_m_s, 0.0, 1e3, lo_open=True, unit="m/s")
+    sr = check_range("slide_roll", slide_roll, -2.0, 2.0, lo_open=True, hi_open=True)
+    ep = hertz.effective_modulus(gear.youngs_modulus_pa, gear.poisson_ratio)
+    a = float(hertz.half_width(w, r, ep))
+    grid = Grid(a, options.grid_points, ep)
+    lb = _Lub.of(lub)
+    us = sr * ur
+    u1, u2 = ur + 0.5 * us, ur - 0.5 * us
+    p, h0, F, its, eload, _ = _steady_solve(grid, lb, lub, w, r, u1, u2, None, "steady solve")
+    st = _Step(w, r, u1, u2, np.zeros(grid.n), 0.0, None)
+    cm, fs, fr, f1, f2, _ = _forces(p, F, st, u1, u2, grid, lb, 1.0, options.friction_form)
+    # traction on the faster surface, positive when it resists that surface's motion
+    mu = (-f1 if u1 >= u2 else f2) / w
+    press = p > 0
+    return SteadyEHLResult(
+        h_central_m=float(np.interp(0.0, grid.x, F.h)),
+        h_min_m=float(F.h[press | (grid.x > 0) & (grid.x < 1.2 * a)].min()),
+        p_max_pa=float(p.max()), friction_coefficient=float(mu), hertz_half_width_m=a,
+        x_m=grid.x.copy(), p_pa=p, h_m=F.h.copy(), hertz_pressure_pa=float(hertz.max_pressure(w, r, ep)),
+        grid_points=grid.n, dx_m=grid.dx, newton_iterations=its, load_balance_error=float(eload),
+        friction_form=options.friction_form)
+
+
+# ----------------------------------------------------------------------------------------------
+# transient engagement
+
+def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions):
+    t_kin = kin.time_s
+    t0, t1 = float(t_kin[0]), float(t_kin[-1])
+    T = t1 - t0
+    if options.steps_per_engagement > 0:
+        n = options.steps_per_engagement
+    elif rough:
+        umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
+        n = max(1, int(math.ceil(T * umax / dx)))
+    else:
+        n = SMOOTH_STEPS
+    return t0 + np.linspace(0.0, T, n + 1)
+
+
+def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughness, gear: GearPair,
+                     options: EHLOptions, snapshots: int = 0, progress=None) -> EngagementResult:
+    """One transient engagement from SAP to tip (see the module doc for the scheme).
+
+    snapshots: number of time steps (evenly spaced) at which p(x), h(x) are kept.
+    progress: optional callable(step, n_steps) called after each step."""
+    t_start = time.perf_counter()
+    if snapshots < 0:
+        raise InputError("snapshots", snapshots, ">= 0")
+    face = kin.face_width_m
+    ep = hertz.effective_modulus(gear.youngs_modulus_pa, gear.poisson_ratio)
+    wk = kin.load_n / face
+    reqk = hertz.equivalent_radius(kin.r1_m, kin.r2_m)
+    urk = 0.5 * (kin.u1_m_s + kin.u2_m_s)
+    if np.any(urk <= 0):
+        raise InputError("u1_m_s/u2_m_s", float(urk.min()), "rolling speed (u1 + u2)/2 > 0 m/s along the engagement")
+    ak = hertz.half_width(wk, reqk, ep)
+    amax = float(ak.max())
+    notes = []
+    is_rough = roughness.kind != "smooth" and not (roughness.kind == "synthetic" and roughness.rq_m <= 0)
+    n = options.grid_points
+    if amax <= 0:
+        amax = 1e-4  # nothing to solve: all steps are out of contact
+    if is_rough:
+        need = int(math.ceil(4.0 * amax / options.max_dx_m)) + 1
+        if need > n:
+            notes.append(f"grid_points raised from {n} to {need} so that dx <= max_dx_m = {options.max_dx_m:g} m")
+            n = need
+    grid = Grid(amax, n, ep)
+    lb = _Lub.of(lub)
+    t = _time_grid(kin, grid.dx, is_rough, options)
+    nt = t.shape[0]
+    dt = float(t[1] - t[0])
+    tk = kin.time_s
+    W = np.interp(t, tk, wk)
+    R1 = np.interp(t, tk, kin.r1_m)
+    R2 = np.interp(t, tk, kin.r2_m)
+    U1 = np.interp(t, tk, kin.u1_m_s)
+    U2 = np.interp(t, tk, kin.u2_m_s)
+    U1k = np.interp(t, tk, kin.u1_kinematic_m_s)
+    U2k = np.interp(t, tk, kin.u2_kinematic_m_s)
+    REQ = R1 * R2 / (R1 + R2)
+    # surface travel X_j(t) = int u_j dt (trapezoid)
+    X1 = np.concatenate([[0.0], np.cumsum(0.5 * (U1[1:] + U1[:-1]) * np.diff(t))])
+    X2 = np.concatenate([[0.0], np.cumsum(0.5 * (U2[1:] + U2[:-1]) * np.diff(t))])
+    profiles = None
+    if is_rough:
+        length = (grid.x[-1] - grid.x[0]) + max(abs(X1[-1]), abs(X2[-1])) + 4 * grid.dx
+        profiles = surface_profiles(roughness, length, grid.dx)
+    x_rel = grid.x - grid.x[0]   # material coordinate at t = 0: xi = x - x_left
+
+    def rough_at(k):
+        if profiles is None:
+            return np.zeros(grid.n)
+        # surface j's material point under x at time t_k: xi = x - x_left - X_j + travel offset so xi >= 0
+        off1 = X1[-1] if X1[-1] > 0 else 0.0
+        off2 = X2[-1] if X2[-1] > 0 else 0.0
+        return profiles[0].at(x_rel - X1[k] + off1) + profiles[1].at(x_rel - X2[k] + off2)
+
+    wmax = float(W.max())
+    contact_on = W > NO_CONTACT_LOAD_FRACTION * wmax if wmax > 0 else np.zeros(nt, bool)
+    out = {k: np.zeros(nt) for k in ("cm", "fs", "fr", "f1", "f2", "power", "ale", "lbe")}
+    hmin = np.full(nt, np.nan)
+    hcen = np.full(nt, np.nan)
+    pmax = np.zeros(nt)
+    iters = np.zeros(nt, dtype=int)
+    snap_idx = np.unique(np.linspace(0, nt - 1, snapshots).round().astype(int)) if snapshots > 0 else np.zeros(0, int)
+    snap_p, snap_h = [], []
+    ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), ep))
+    solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()))
+    p = None
+    h0 = 0.0
+    m_prev = None
+    for k in range(nt):
+        where = f"time step {k} (t = {t[k]:.6e} s)"
+        if not contact_on[k]:
+            p, m_prev = None, None
+            if k in snap_idx:
+                snap_p.append(np.zeros(grid.n))
+                snap_h.append(np.full(grid.n, np.nan))
+            if progress is not None:
+                progress(k + 1, nt)
+            continue
+        rough = rough_at(k)
+        if p is None:
+            p0, h00, _ = _initial_guess(grid, W[k], REQ[k], 0.5 * (U1[k] + U2[k]), lub)
+            st = _Step(W[k], REQ[k], U1[k], U2[k], rough, 0.0, None)
+            solver.lu = None
+            p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)")
+        else:
+            st = _Step(W[k], REQ[k], U1[k], U2[k], rough, 1.0 / dt, m_prev)
+            p, h0, F, its, res, eload = solver.solve(p, h0, st, where)
+        m_prev = F.m
+        iters[k] = its
+        cm, fs, fr, f1, f2, pw = _forces(p, F, st, U1k[k], U2k[k], grid, lb, face, options.friction_form)
+        out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
+        tot = p.sum()
+        out["ale"][k] = p[F.contact].sum() / tot if tot > 0 else 0.0
+        out["lbe"][k] = eload
+        press = p > 0
+        hmin[k] = F.h[press].min() if press.any() else np.nan
+        hcen[k] = float(np.interp(0.0, grid.x, F.h))
+        pmax[k] = p.max()
+        if k in snap_idx:
+            snap_p.append(p.copy())
+            snap_h.append(F.h.copy())
+        if progress is not None:
+            progress(k + 1, nt)
+    s = kin.engagement_position[0] + (t - t[0]) * kin.mesh_frequency_hz
+    return EngagementResult(
+        time_s=t, engagement_position=s, sliding_friction_n=out["fs"], rolling_friction_n=out["fr"],
+        mesh_damping_ns_per_m=out["cm"], f1_n=out["f1"], f2_n=out["f2"], h_min_m=hmin, h_central_m=hcen,
+        p_max_pa=pmax, asperity_load_fraction=out["ale"], load_balance_error=out["lbe"], in_contact=contact_on,
+        friction_form=options.friction_form, grid_points=grid.n, dx_m=grid.dx, dt_s=dt, newton_iterations=iters,
+        x_m=grid.x.copy(), snapshot_steps=snap_idx,
+        snapshot_p_pa=np.array(snap_p) if snap_p else np.zeros((0, grid.n)),
+        snapshot_h_m=np.array(snap_h) if snap_h else np.zeros((0, grid.n)),
+        friction_power_w=out["power"], notes=tuple(notes), elapsed_s=time.perf_counter() - t_start,
+        factorizations=solver.n_factor)
+
+
+# ----------------------------------------------------------------------------------------------
+# a stand-in engagement for tests and benchmarks (not the dynamics' output)
+
+def example_kinematics(mesh_frequency_hz: float = 3000.0, torque_nm: float = 340.0, points: int = 401,
+                       gear: GearPair | None = None, contact_ratio: float = 1.7547,
+                       r1_sap_m: float = 17.88e-3, r1_tip_m: float = 33.42e-3, loa_m: float = 51.303e-3,
+                       start_fraction: float = 0.2) -> PairKinematics:
+    """Quasi-static engagement of the paper's pair: R1 linear from SAP to tip, R2 = B1B2 - R1,
+    u_j = R_j w_j (w1 = w2 = 2 pi fm / 50), and a trapezoid load shape: the pair's share rises
+    from start_fraction * W to W/2 over the first 0.1 mesh period, W in single-tooth contact
+    (1 - (CR - 1) wide, centred), W/2 in double contact, falling back at the tip; W = T1 / rb."""
+    g = gear or GearPair()
+    rb = 0.5 * g.module_m * g.teeth_pinion * math.cos(math.radians(g.pressure_angle_deg))
+    wtot = torque_nm / rb
+    s = np.linspace(0.0, contact_ratio, points)
+    r1 = r1_sap_m + (r1_tip_m - r1_sap_m) * s / contact_ratio
+    r2 = loa_m - r1
+    w1 = 2 * math.pi * mesh_frequency_hz / g.teeth_pinion
+    w2 = w1 * g.teeth_pinion / g.teeth_gear
+    u1, u2 = r1 * w1, r2 * w2
+    c = contact_ratio - 1.0
+    knots = [0.0, 0.1, c - 0.02, c + 0.02, 1.0 - 0.02, 1.0 + 0.02, contact_ratio - 0.1, contact_ratio]
+    vals = [start_fraction, 0.5, 0.5, 1.0, 1.0, 0.5, 0.5, start_fraction]
+    load = wtot * np.interp(s, knots, vals)
+    return PairKinematics(s, mesh_frequency_hz, load, r1, r2, u1, u2, u1.copy(), u2.copy(), g.face_width_m)
