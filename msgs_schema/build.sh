@@ -10,6 +10,7 @@ venv="${1:?usage: build.sh VENV}"
 venv="$(cd "$venv" && pwd)"
 pkg="$here/tribodyn_msgs"
 bld="$root/build/tribodyn_msgs"
+mkdir -p "$root/build"
 stamp="$venv/.tribodyn_msgs.sha256"
 py="$venv/bin/python"
 
