@@ -40,7 +40,7 @@ def config_from_args(args) -> Config:
         if v is not None:
             opt[dotted] = (option, v)
     for dotted, (option, v) in opt.items():
-        if not math.isfinite(v):
+        if not isinstance(v, (int, float)) or not math.isfinite(v):
             raise InputError("--" + option.replace("_", "-"), v, "a finite number")
         overrides[dotted] = v
     try:
