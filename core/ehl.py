@@ -68,6 +68,9 @@ SMOOTH_STEPS = 256               # time steps of a smooth engagement (rule above
 TOL_DP = 1e-7                    # Newton: max |dp| / p_H
 TOL_LOAD = 1e-7                  # Newton: |dx sum p - w| / w
 MAX_NEWTON = 60
+DEBUG = False
+MAX_STEP = 2.0
+ROUGH_RAMP = 40                  # pseudo-steps fading the roughness in at the start of contact
 
 
 # ----------------------------------------------------------------------------------------------
@@ -159,7 +162,7 @@ class _Step:
 
 
 class _Fields:
-    __slots__ = ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m")
+    __slots__ = ("closure", "h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m")
 
 
 def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub) -> _Fields:
@@ -180,6 +183,12 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub) -> _Fields:
     F.fh = f * (3.0 - s2 / (1.0 + s2)) / hp
     F.fp = f * (drho / rho - dlneta / (1.0 + s2))
     F.m = rho * h
+    # contact nodes downstream of a cavitated node: the Reynolds-condition film there is not full,
+    # so the transported (rho h) of the reduced equation is undefined; close the gap at h = h_c instead
+    cl = np.zeros(p.shape[0], dtype=bool)
+    cl[1:] = contact[1:] & (p[:-1] <= 0.0)
+    cl[0] = cl[-1] = False
+    F.closure = cl
     return F
 
 
@@ -193,6 +202,9 @@ def _residual(p, F: _Fields, st: _Step, dx: float) -> np.ndarray:
     R[1:-1] = (fe * (p[2:] - p[1:-1]) - fw * (p[1:-1] - p[:-2])) / dx**2 - st.ur * (m[1:-1] - m[:-2]) / dx
     if st.inv_dt:
         R[1:-1] -= (m[1:-1] - st.m_old[1:-1]) * st.inv_dt
+    cl = F.closure
+    if cl.any():
+        R[cl] = -(st.ur / dx + st.inv_dt) * (m[cl] - F.rho[cl] * CONTACT_FILM_M)
     return R
 
 
@@ -216,10 +228,27 @@ def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
     ah[0, i] = -0.5 * fh[:-2] * dpw + ur / dx * rho[:-2]
     ah[1, i] = 0.5 * fh[1:-1] * (dpe - dpw) - c * rho[1:-1]
     ah[2, i] = 0.5 * fh[2:] * dpe
+    cl = F.closure
+    if cl.any():
+        ap[:, cl] = 0.0
+        ah[:, cl] = 0.0
+        ap[1, cl] = -c * (h[cl] - CONTACT_FILM_M) * drho[cl]
+        ah[1, cl] = -c * rho[cl]
     ap[:, fixed] = 0.0
     ah[:, fixed] = 0.0
     ap[1, fixed] = 1.0
     return ap, ah
+
+
+def _diag(p, F: _Fields, st: _Step, dx: float, k0: float) -> np.ndarray:
+    """Diagonal of d R / d p (with the self-influence K0 of the deflection); -1 at the boundary rows."""
+    f = F.f
+    d = np.full(p.shape[0], -1.0)
+    fe = 0.5 * (f[1:-1] + f[2:])
+    fw = 0.5 * (f[:-2] + f[1:-1])
+    c = st.ur / dx + st.inv_dt
+    d[1:-1] = -(fe + fw) / dx**2 - c * (F.rho[1:-1] * k0 + F.h[1:-1] * F.drho[1:-1]) + st.ur / dx * F.rho[:-2] * 0.0
+    return np.where(d < 0, d, -1e-300) if False else np.minimum(d, -1e-300)
 
 
 def _jacobian(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float) -> np.ndarray:
@@ -275,29 +304,40 @@ class _Solver:
             F = _fields(p, h0, st, grid, lb)
             self.n_fft += 1
             R = _residual(p, F, st, dx)
-            fixed = (p <= 0.0) & (R <= 0.0)
+            # complementarity p >= 0, R <= 0, p R = 0 (semi-smooth Newton on min(p, -R / |J_ii|)):
+            # a node is held at p = 0 when the local Newton update would make it negative
+            jdiag = _diag(p, F, st, dx, grid.kern[0])
+            fixed = p + R / np.abs(jdiag) <= 0.0
             fixed[0] = fixed[-1] = True
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
-            fresh = self.lu is None or stalled or not np.array_equal(fixed, self.fixed)
+            fresh = (self.lu is None or stalled or not np.array_equal(fixed, self.fixed)
+                     or not np.array_equal(F.contact, self.contact))
             if fresh:
                 self._factor(p, F, st, fixed)
+                self.contact = F.contact
             rhs = -np.concatenate([R, [eload]]) * self.row_scale
             d = sla.lu_solve(self.lu, rhs, check_finite=False)
             dp = d[:n] * ps
             dh0 = d[n] * self.h_scale
             mx = np.abs(dp).max() / ps
-            lam = 1.0 if mx < 0.5 else 0.5 / mx      # damping: no step above half the reference pressure
-            p = np.maximum(p + lam * dp, 0.0)
+            lam = 1.0 if mx < MAX_STEP else MAX_STEP / mx   # damping: no step above MAX_STEP reference pressures
+            p = np.maximum(p + lam * dp, 0.0)     # projection onto p >= 0
             h0 = h0 + lam * dh0
             self.n_iter += 1
             eload = abs(dx * p.sum() - st.w) / st.w
-            if lam == 1.0 and mx < TOL_DP and eload < TOL_LOAD:
+            if lam == 1.0 and mx < TOL_DP and eload < TOL_LOAD and p.min() > -TOL_DP * ps:
+                p = np.maximum(p, 0.0)
+                eload = abs(dx * p.sum() - st.w) / st.w
                 F = _fields(p, h0, st, grid, lb)
                 self.n_fft += 1
                 return p, h0, F, it + 1, mx, eload
             stalled = (not fresh) and mx > 0.25 * last_dp   # the frozen Jacobian contracts too slowly
             last_dp = mx
+            if DEBUG:
+                im = int(np.argmax(np.abs(dp)))
+                print(f"  im {im} p {p[im]/ps:.3f} h {F.h[im]:.3e} c {F.contact[im]} fx {fixed[im]} dp {dp[im]/ps:.3f} nbr_h {F.h[im-2:im+3]} pn {p[im-2:im+3]/ps}")
+                print(f"  it {it} mx {mx:.3e} lam {lam:.2f} eload {eload:.2e} fixed {fixed.sum()} contact {F.contact.sum()} fresh {fresh}")
         raise ConvergenceError(where, mx, f"Newton did not converge in {MAX_NEWTON} iterations; load error {eload:.2e}")
 
 
@@ -553,10 +593,15 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             continue
         rough = rough_at(k)
         if p is None:
+            # start: steady smooth solution, then the roughness faded in over ROUGH_RAMP pseudo-steps
             p0, h00, _ = _initial_guess(grid, W[k], REQ[k], 0.5 * (U1[k] + U2[k]), lub)
-            st = _Step(W[k], REQ[k], U1[k], U2[k], rough, 0.0, None)
+            st = _Step(W[k], REQ[k], U1[k], U2[k], np.zeros(grid.n), 0.0, None)
             solver.lu = None
             p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)")
+            if profiles is not None:
+                for j in range(1, ROUGH_RAMP + 1):
+                    st = _Step(W[k], REQ[k], U1[k], U2[k], rough * (j / ROUGH_RAMP), 1.0 / dt, F.m)
+                    p, h0, F, its, res, eload = solver.solve(p, h0, st, where + f" (roughness ramp {j}/{ROUGH_RAMP})")
         else:
             st = _Step(W[k], REQ[k], U1[k], U2[k], rough, 1.0 / dt, m_prev)
             p, h0, F, its, res, eload = solver.solve(p, h0, st, where)
