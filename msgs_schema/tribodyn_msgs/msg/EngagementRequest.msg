@@ -8,7 +8,8 @@ std_msgs/Header header
 string run_id                    # unique per run (the dynamics node makes it)
 uint32 iteration                 # coupling iteration k, 1-based
 uint32 attempt                   # 0 first send, n-th re-request after a reply timeout
-string config_digest             # sha256 of the effective configuration JSON; must match the EHL node's
+string config_json               # the effective configuration (Config.to_json()); the dynamics node owns it
+string config_digest             # sha256 hex of config_json (a mismatch is a malformed request)
 float64 mesh_frequency_hz        # fm [Hz]; t = s / fm
 float64 face_width_m             # [m]
 float64[] engagement_position    # s [mesh periods from SAP], strictly increasing

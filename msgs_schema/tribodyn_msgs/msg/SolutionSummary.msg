@@ -19,6 +19,7 @@ float64 cm_max_ns_per_m
 float64 contact_loss             # fraction of the mesh cycle with the teeth apart
 float64 solve_wall_s             # wall time of the whole coupled solve [s]
 string summary_json              # CoupledResult.summary() as JSON (every figure, stated units)
+string error                     # why the run stopped when it did not converge (empty otherwise)
 # The periodic steady response over one mesh cycle (what the sensor publisher streams).
 float64[] cycle_position         # tau in [0, 1) [mesh periods]
 float64[] dte_m                  # eps_d
@@ -27,3 +28,9 @@ float64[] fby1_n
 float64[] fbx2_n
 float64[] fby2_n
 float64[] mesh_force_n           # Wm
+# Per tooth pair over the cycle (row-major [pair][position], pairs rows, 0 out of contact).
+uint32 pairs
+float64[] pair_tooth_force_n        # W_T
+float64[] pair_sliding_friction_n   # Fs
+float64[] pair_rolling_friction_n   # Fr
+float64[] pair_mesh_damping_ns_per_m  # cm

@@ -1,0 +1,202 @@
+"""Shared plumbing of the tribodyn nodes: topics and their QoS, parameter declaration with
+descriptors and ranges, fast array conversion, /diagnostics, and a signal-safe main loop.
+
+Topics (all nodes live in the namespace /tribodyn; relative names resolve there):
+
+=========================  ==========================================  ===========================
+topic                      type                                        QoS
+=========================  ==========================================  ===========================
+engagement_request         tribodyn_msgs/EngagementRequest             EXCHANGE: reliable, keep
+engagement_reply           tribodyn_msgs/EngagementReply               last 16, volatile (one a
+                                                                       iteration; seq. + retry)
+ehl_snapshot               tribodyn_msgs/EhlSnapshot                   reliable, keep last 64
+solution                   tribodyn_msgs/SolutionSummary               LATCHED: reliable,
+                                                                       transient local, depth 1
+sensors                    tribodyn_msgs/SensorBlock                   STREAM: sensor data (best
+dte                        tribodyn_msgs/DynamicTransmissionError      effort, volatile), depth 64
+bearing1/wrench            geometry_msgs/WrenchStamped (pinion_bearing)
+bearing2/wrench            geometry_msgs/WrenchStamped (gear_bearing)
+/clock                     rosgraph_msgs/Clock                         reliable, keep last 1
+/diagnostics               diagnostic_msgs/DiagnosticArray             reliable, keep last 64
+=========================  ==========================================  ===========================
+"""
+from __future__ import annotations
+
+import array
+import importlib
+import os
+import signal
+import sys
+
+import numpy as np
+
+from tribodyn.ros_env import apply_loopback_env
+
+apply_loopback_env()
+
+import rclpy  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,  # noqa: E402
+                       qos_profile_sensor_data)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+
+NAMESPACE = "/tribodyn"
+
+EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=16, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+SNAPSHOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=qos_profile_sensor_data.reliability,
+                        durability=qos_profile_sensor_data.durability)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+DIAG_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
+
+# topic (absolute) -> (type "pkg/msg/Type", QoS). The recorder and replay use this table.
+TOPICS = {
+    f"{NAMESPACE}/engagement_request": ("tribodyn_msgs/msg/EngagementRequest", EXCHANGE_QOS),
+    f"{NAMESPACE}/engagement_reply": ("tribodyn_msgs/msg/EngagementReply", EXCHANGE_QOS),
+    f"{NAMESPACE}/ehl_snapshot": ("tribodyn_msgs/msg/EhlSnapshot", SNAPSHOT_QOS),
+    f"{NAMESPACE}/solution": ("tribodyn_msgs/msg/SolutionSummary", LATCHED_QOS),
+    f"{NAMESPACE}/sensors": ("tribodyn_msgs/msg/SensorBlock", STREAM_QOS),
+    f"{NAMESPACE}/dte": ("tribodyn_msgs/msg/DynamicTransmissionError", STREAM_QOS),
+    f"{NAMESPACE}/bearing1/wrench": ("geometry_msgs/msg/WrenchStamped", STREAM_QOS),
+    f"{NAMESPACE}/bearing2/wrench": ("geometry_msgs/msg/WrenchStamped", STREAM_QOS),
+    "/clock": ("rosgraph_msgs/msg/Clock", CLOCK_QOS),
+    "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", DIAG_QOS),
+}
+
+SENSOR_CHANNELS = ("fbx1", "fby1", "fbx2", "fby2", "dte")
+SENSOR_UNITS = ("N", "N", "N", "N", "m")
+
+
+def message_class(type_name: str):
+    """'pkg/msg/Type' (or 'pkg/Type') -> the rclpy message class."""
+    parts = type_name.split("/")
+    pkg, name = parts[0], parts[-1]
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def farray(a) -> array.array:
+    """numpy/sequence -> array.array('d') without a Python loop (what rclpy stores float64[] as)."""
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return out
+
+
+def nparray(a) -> np.ndarray:
+    """A float64[] field (array.array, list or numpy) -> a float64 numpy array (copy)."""
+    if isinstance(a, array.array):
+        return np.frombuffer(a, dtype=np.float64).copy() if a.typecode == "d" else np.asarray(a, dtype=float)
+    return np.asarray(a, dtype=float)
+
+
+def coupling_module(name: str | None = None):
+    """The core coupling API the nodes adapt (tribodyn.core.coupling; a test may substitute a
+    module with the same four functions through TRIBODYN_COUPLING_MODULE)."""
+    return importlib.import_module(name or os.environ.get("TRIBODYN_COUPLING_MODULE", "tribodyn.core.coupling"))
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+
+def declare(node, name: str, default, description: str, lo=None, hi=None, step=0, read_only=False):
+    """Declare a parameter with a descriptor (and a range for numbers); return its value.
+    default may be a Parameter.Type for a parameter that is unset unless given."""
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if lo is not None:
+        is_int = isinstance(default, int) and not isinstance(default, bool) or default == Parameter.Type.INTEGER
+        if is_int:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=int(step))]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step))]
+    p = node.declare_parameter(name, default, d)
+    return p.value
+
+
+def param_or_none(node, name: str):
+    """Value of a parameter declared without default, or None if it was not given."""
+    from rclpy.exceptions import ParameterUninitializedException
+    try:
+        p = node.get_parameter(name)
+    except ParameterUninitializedException:
+        return None
+    return None if p.type_ == Parameter.Type.NOT_SET else p.value
+
+
+# ---------------------------------------------------------------------------------------------
+# diagnostics
+
+LEVEL = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR,
+         "stale": DiagnosticStatus.STALE}
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus per call on /diagnostics (name: the node's full name)."""
+
+    def __init__(self, node):
+        self.node = node
+        self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", DIAG_QOS)
+        self.counts = {k: 0 for k in LEVEL}
+
+    def report(self, level: str, message: str, **values):
+        self.counts[level] += 1
+        st = DiagnosticStatus(level=LEVEL[level], name=self.node.get_fully_qualified_name(), message=message,
+                              hardware_id="tribodyn",
+                              values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(arr)
+        log = {"ok": self.node.get_logger().info, "warn": self.node.get_logger().warning,
+               "error": self.node.get_logger().error, "stale": self.node.get_logger().warning}[level]
+        log(f"{message} {values if values else ''}".rstrip())
+
+
+# ---------------------------------------------------------------------------------------------
+# main loop
+
+class Stop:
+    """Set by SIGINT/SIGTERM; nodes poll it between spins so every node closes cleanly."""
+    requested = False
+    signum = 0
+
+
+def _on_signal(signum, frame):
+    Stop.requested = True
+    Stop.signum = signum
+
+
+def init(args=None):
+    """rclpy.init with our own SIGINT/SIGTERM handling (files are closed, not torn)."""
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+
+def node_main(factory, args=None, period: float = 0.05) -> int:
+    """Run one node until it says it is done (node.done) or a signal arrives; then node.close().
+    Returns node.exit_code (0 by default)."""
+    args = sys.argv if args is None else args
+    init(args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        while not Stop.requested and not getattr(node, "done", False) and rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=period)
+            step = getattr(node, "step", None)
+            if step is not None:
+                step()
+        code = int(getattr(node, "exit_code", 0))
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code

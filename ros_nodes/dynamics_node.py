@@ -1,0 +1,275 @@
+"""Dynamics node: owns the run and the Eq. 12 loop (Fig. 3) over the ROS exchange.
+
+    python -m tribodyn.ros_nodes.dynamics_node --ros-args --params-file ros_nodes/params/paper_example.yaml
+
+Per iteration k it publishes one EngagementRequest (run_id, k, the configuration and the pair
+kinematics) and waits for the EHL node's EngagementReply; a missing reply is re-requested after
+reply_timeout_s (a new `attempt`), up to max_attempts. Replies of another run, of another
+iteration (stale), a second reply to an accepted iteration (duplicate) and malformed ones (wrong
+digest, positions or lengths, non-finite values, cm < 0) are rejected with a /diagnostics status.
+The loop is the same sequence of core calls as tribodyn.core.coupling.solve_coupled, so the
+result equals the in-process one. The converged summary and the periodic steady response go out
+latched on `solution`.
+"""
+from __future__ import annotations
+
+import json
+import time
+import uuid
+from types import SimpleNamespace
+
+import numpy as np
+
+from tribodyn.ros_env import apply_loopback_env
+
+apply_loopback_env()
+
+import rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from tribodyn_msgs.msg import EngagementReply, EngagementRequest, SolutionSummary  # noqa: E402
+
+from tribodyn.core.config import config_from_dict  # noqa: E402
+from tribodyn.core.errors import InputError  # noqa: E402
+from tribodyn.core.exchange import PairLubrication  # noqa: E402
+
+from ._common import (EXCHANGE_QOS, LATCHED_QOS, Diagnostics, Stop, coupling_module, declare,  # noqa: E402
+                      farray, node_main, nparray, param_or_none)
+from .ehl_node import KIN_ARRAYS, digest  # noqa: E402
+
+
+class ExchangeError(RuntimeError):
+    pass
+
+
+def config_from_parameters(config_file: str, overrides, mesh_frequency_hz, rq_um, temperature_c, torque_nm):
+    """The same rules as the CLI (tribodyn.commands._common.config_from_args); unset = from config."""
+    from tribodyn.commands._common import config_from_args
+    ns = SimpleNamespace(config=config_file or None, set=list(overrides or []), mesh_frequency=mesh_frequency_hz,
+                         rq=rq_um, temperature=temperature_c, torque=torque_nm)
+    cfg = config_from_args(ns)
+    # what travels in the requests is the JSON; both sides use its round trip
+    return config_from_dict(json.loads(cfg.to_json()))
+
+
+def summary_message(result, run_id: str, cfg_json: str, wall_s: float, error: str = "") -> SolutionSummary:
+    s = result.summary()
+    d = result.dynamics
+    m = SolutionSummary(run_id=run_id, config_digest=digest(cfg_json), config_json=cfg_json,
+                        converged=bool(s["converged"]), iterations=int(s["iterations"]),
+                        tolerance=float(s["tolerance"]), residual_history=farray(s["residual_history"]),
+                        mesh_frequency_hz=float(s["mesh_frequency_hz"]), harmonics=int(s["harmonics"]),
+                        dte_rms_m=float(s["dte_rms_m"]), fby_rms_n=float(s["fby_rms_n"]),
+                        fbx_rms_n=float(s["fbx_rms_n"]), cm_max_ns_per_m=float(s["cm_max_ns_per_m"]),
+                        contact_loss=float(s["contact_loss"]), solve_wall_s=float(wall_s),
+                        summary_json=json.dumps(s), error=error)
+    for name in ("cycle_position", "dte_m", "fbx1_n", "fby1_n", "fbx2_n", "fby2_n", "mesh_force_n"):
+        setattr(m, name, farray(getattr(d, name)))
+    p = result.pairs
+    m.pairs = int(np.asarray(p.tooth_force_n).shape[0])
+    m.pair_tooth_force_n = farray(np.asarray(p.tooth_force_n).ravel())
+    m.pair_sliding_friction_n = farray(np.asarray(p.sliding_friction_n).ravel())
+    m.pair_rolling_friction_n = farray(np.asarray(p.rolling_friction_n).ravel())
+    m.pair_mesh_damping_ns_per_m = farray(np.asarray(p.mesh_damping_ns_per_m).ravel())
+    return m
+
+
+class DynamicsNode(Node):
+    def __init__(self):
+        super().__init__("dynamics", namespace="tribodyn")
+        T = Parameter.Type
+        self.p = SimpleNamespace(
+            config_file=declare(self, "config_file", "", "TOML configuration file ('' = the paper's example)"),
+            overrides=declare(self, "overrides", [""], "configuration overrides SECTION.KEY=VALUE (JSON values)"),
+            coupled=declare(self, "coupled", True, "false: dynamics alone (Fs = Fr = cm = 0)"),
+            reply_timeout_s=declare(self, "reply_timeout_s", 30.0, "re-request when no reply within this time [s] "
+                                    "(at least 3x the last EHL solve time)", 0.1, 3600.0),
+            max_attempts=declare(self, "max_attempts", 20, "requests per iteration before the run fails", 1, 1000),
+            wait_for_subscribers=declare(self, "wait_for_subscribers", 1, "subscribers of engagement_request "
+                                         "(EHL node, recorder, ...) to wait for before the first request", 0, 100),
+            wait_timeout_s=declare(self, "wait_timeout_s", 30.0, "longest wait for those subscribers [s]", 0.0, 3600.0),
+            exit_after_run=declare(self, "exit_after_run", False, "exit once the solution is published"),
+        )
+        for name, lo, hi, desc in (("mesh_frequency_hz", 1.0, 1e5, "mesh frequency fm [Hz]"),
+                                   ("rq_um", 0.0, 5.0, "rms roughness Rq of both surfaces [um]; 0 = smooth"),
+                                   ("temperature_c", -273.15, 1000.0, "lubricant inlet temperature [C]"),
+                                   ("torque_nm", 0.0, 1e5, "pinion torque T1 [N m]")):
+            declare(self, name, T.DOUBLE, desc + " (unset: from the configuration)", lo, hi)
+        overrides = [o for o in self.p.overrides if o]
+        self.cfg = config_from_parameters(self.p.config_file, overrides, param_or_none(self, "mesh_frequency_hz"),
+                                          param_or_none(self, "rq_um"), param_or_none(self, "temperature_c"),
+                                          param_or_none(self, "torque_nm"))
+        self.cfg_json = self.cfg.to_json()
+        self.cfg_digest = digest(self.cfg_json)
+        self.coupling = coupling_module()
+        self.diag = Diagnostics(self)
+        self.req_pub = self.create_publisher(EngagementRequest, "engagement_request", EXCHANGE_QOS)
+        self.sol_pub = self.create_publisher(SolutionSummary, "solution", LATCHED_QOS)
+        self.create_subscription(EngagementReply, "engagement_reply", self.on_reply, EXCHANGE_QOS)
+        self.run_id = ""
+        self.pending: tuple | None = None      # (run_id, iteration, request positions)
+        self.accepted: set = set()             # (run_id, iteration) with an accepted reply
+        self.reply: EngagementReply | None = None
+        self.last_solve_s = 0.0
+        self.started = False
+        self.done = False
+        self.exit_code = 0
+        self.result = None
+        op = self.cfg.operating
+        self.get_logger().info(f"configured: fm = {op.mesh_frequency_hz:g} Hz, T1 = {op.torque_nm:g} N m, "
+                               f"{op.temperature_c:g} C, Rq = {self.cfg.roughness.rq_m * 1e6:g} um, "
+                               f"digest {self.cfg_digest[:12]}")
+
+    # -- replies --------------------------------------------------------------------------------
+    def _check(self, msg: EngagementReply) -> str:
+        """'' if the reply is acceptable, else why not."""
+        if self.pending is None or msg.run_id != self.pending[0]:
+            return "stale reply (another run)"
+        if msg.iteration != self.pending[1]:
+            return f"stale reply (iteration {msg.iteration}, waiting for {self.pending[1]})"
+        if (msg.run_id, msg.iteration) in self.accepted:
+            return "duplicate reply"
+        if msg.config_digest != self.cfg_digest:
+            return "malformed reply: configuration digest differs"
+        if msg.status != EngagementReply.STATUS_OK:
+            return ""
+        s = nparray(msg.engagement_position)
+        if s.shape != self.pending[2].shape or not np.array_equal(s, self.pending[2]):
+            return "malformed reply: engagement_position differs from the request"
+        for name in ("mesh_damping_ns_per_m", "sliding_friction_n", "rolling_friction_n"):
+            a = nparray(getattr(msg, name))
+            if a.shape != s.shape or not np.all(np.isfinite(a)):
+                return f"malformed reply: {name} has the wrong length or non-finite values"
+        if np.any(nparray(msg.mesh_damping_ns_per_m) < 0):
+            return "malformed reply: negative mesh damping"
+        se = nparray(msg.ehl_engagement_position)
+        for name in ("f1_n", "f2_n"):
+            a = nparray(getattr(msg, name))
+            if a.shape != se.shape or not np.all(np.isfinite(a)):
+                return f"malformed reply: {name} does not match ehl_engagement_position"
+        return ""
+
+    def on_reply(self, msg: EngagementReply):
+        why = self._check(msg)
+        if why:
+            self.diag.report("warn", f"rejected {why}", run_id=msg.run_id, iteration=msg.iteration,
+                             attempt=msg.attempt)
+            return
+        self.accepted.add((msg.run_id, msg.iteration))
+        self.reply = msg
+
+    # -- exchange -------------------------------------------------------------------------------
+    def request(self, k: int, kin) -> EngagementReply:
+        msg = EngagementRequest(run_id=self.run_id, iteration=k, config_json=self.cfg_json,
+                                config_digest=self.cfg_digest, mesh_frequency_hz=float(kin.mesh_frequency_hz),
+                                face_width_m=float(kin.face_width_m),
+                                engagement_position=farray(kin.engagement_position))
+        for name in KIN_ARRAYS:
+            setattr(msg, name, farray(getattr(kin, name)))
+        self.pending = (self.run_id, k, np.asarray(kin.engagement_position, float).copy())
+        self.reply = None
+        timeout = max(self.p.reply_timeout_s, 3.0 * self.last_solve_s)
+        for attempt in range(self.p.max_attempts):
+            msg.attempt = attempt
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self.req_pub.publish(msg)
+            deadline = time.monotonic() + timeout
+            while self.reply is None and time.monotonic() < deadline and not Stop.requested:
+                rclpy.spin_once(self, timeout_sec=0.02)
+            if self.reply is not None:
+                return self.reply
+            if Stop.requested:
+                raise ExchangeError("stopped by signal")
+            self.diag.report("warn", f"no reply within {timeout:g} s: re-requesting", run_id=self.run_id,
+                             iteration=k, attempt=attempt + 1)
+        raise ExchangeError(f"no EHL reply to iteration {k} after {self.p.max_attempts} requests")
+
+    def wait_for_peers(self):
+        n, t_end = self.p.wait_for_subscribers, time.monotonic() + self.p.wait_timeout_s
+        while self.req_pub.get_subscription_count() < n and time.monotonic() < t_end and not Stop.requested:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        got = self.req_pub.get_subscription_count()
+        if got < n:
+            self.diag.report("warn", f"only {got} of {n} subscribers on engagement_request; starting anyway")
+
+    # -- the run --------------------------------------------------------------------------------
+    def step(self):
+        if self.started:
+            return
+        self.started = True
+        self.run_id = uuid.uuid4().hex[:12]
+        C = self.coupling
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        error = ""
+        try:
+            if not self.p.coupled:
+                result = C.solve_uncoupled(cfg)
+            else:
+                self.wait_for_peers()
+                self.diag.report("ok", "run started", run_id=self.run_id)
+                dyn, kin = C.dynamics_step(cfg, None)
+                lub, eng, history, converged = None, None, [], False
+                for k in range(1, cfg.coupling.max_iterations + 1):
+                    rep = self.request(k, kin)
+                    if rep.status != EngagementReply.STATUS_OK:
+                        error = f"EHL failed at iteration {k}: {rep.error}"
+                        break
+                    self.last_solve_s = float(rep.diagnostics.solve_time_s)
+                    s = nparray(rep.engagement_position)
+                    lub_new = PairLubrication(s, nparray(rep.mesh_damping_ns_per_m), nparray(rep.sliding_friction_n),
+                                              nparray(rep.rolling_friction_n))
+                    lub = C.relax(lub_new, lub, cfg.coupling.relaxation)
+                    eng = SimpleNamespace(engagement_position=nparray(rep.ehl_engagement_position),
+                                          f1_n=nparray(rep.f1_n), f2_n=nparray(rep.f2_n),
+                                          h_min_m=nparray(rep.diagnostics.h_min_m),
+                                          p_max_pa=nparray(rep.diagnostics.p_max_pa))
+                    dyn_new, kin = C.dynamics_step(cfg, lub, previous=dyn)
+                    r = C.mesh_force_residual(dyn_new.mesh_force_n, dyn.mesh_force_n)
+                    history.append(r)
+                    dyn = dyn_new
+                    self.diag.report("ok", f"iteration {k}: residual {r:.3e}", run_id=self.run_id, iteration=k,
+                                     residual=repr(r))
+                    if not np.isfinite(r):
+                        error = f"non-finite residual at iteration {k}"
+                        break
+                    if r < cfg.coupling.tolerance:
+                        converged = True
+                        break
+                if lub is None:
+                    lub = PairLubrication.zero(kin.engagement_position)
+                if not converged and not error:
+                    error = f"not converged after {len(history)} iterations (residual {history[-1]:.3e})"
+                result = C.CoupledResult(converged, len(history), tuple(history), cfg.coupling.tolerance, dyn, kin,
+                                         eng, lub, C.pair_histories(dyn, lub, eng), cfg)
+        except (ExchangeError, InputError) as exc:
+            self.diag.report("error", f"run failed: {exc}", run_id=self.run_id)
+            self.exit_code = 1
+            self.done = True
+            return
+        wall = time.perf_counter() - t0
+        self.result = result
+        msg = summary_message(result, self.run_id, self.cfg_json, wall, error)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.sol_pub.publish(msg)
+        level = "ok" if msg.converged else "error"
+        self.diag.report(level, "solution published" + (f": {error}" if error else ""), run_id=self.run_id,
+                         converged=msg.converged, iterations=msg.iterations, dte_rms_m=repr(msg.dte_rms_m),
+                         fby_rms_n=repr(msg.fby_rms_n), fbx_rms_n=repr(msg.fbx_rms_n), solve_wall_s=f"{wall:.3f}")
+        if not msg.converged:
+            self.exit_code = 3
+        if self.p.exit_after_run:
+            # give late reliable subscribers a moment to take the latched sample
+            t_end = time.monotonic() + 0.5
+            while time.monotonic() < t_end:
+                rclpy.spin_once(self, timeout_sec=0.05)
+            self.done = True
+
+
+def main(args=None):
+    return node_main(DynamicsNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
