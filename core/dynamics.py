@@ -472,6 +472,9 @@ class DynamicsResult:
     energy_j: dict                  # integrals over one cycle: mesh_input, torque, friction, dissipated
     cm_max_ns_per_m: float
     friction_x_sign: float
+    attractor_period: int = 1       # 1: the orbit is the attractor; m > 1: the time integration settled on a
+                                    # period-m (subharmonic) response and the period-1 orbit reported is unstable;
+                                    # 0: no periodic attractor found within the transient budget
     method: str = "shooting-newton-rk4"
 
     def summary(self) -> dict:
@@ -484,6 +487,7 @@ class DynamicsResult:
             "cm_max_ns_per_m": float(self.cm_max_ns_per_m), "contact_loss": float(self.contact_loss),
             "back_contact": float(self.back_contact), "stable": bool(self.stable),
             "floquet_multiplier_max": float(self.floquet_multiplier_max),
+            "attractor_period": int(self.attractor_period),
             "mesh_frequency_hz": float(self.mesh_frequency_hz), "coupled": False,
         }
 
@@ -586,25 +590,33 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
 
     total_it = 0
     transient = 0
+    attractor = 1
     x0n, T2n, ok, it, res, phi = newton(x0, T2, max_iterations)
     total_it += it
     fl = _floquet_max(phi, geom) if ok else math.inf
     if not ok or fl > 1.0 + 1e-9:
+        attractor = 0
         # integrate forward (physical transient) from the start guess, then Newton again
         xt = x0.copy()
         dummy = np.zeros((12, 13))
-        prev = xt.copy()
+        last = [xt.copy()]
         for k in range(max_transient_periods):
             xt = _period(xt, T2, p, tab, harm, h, nsteps, nsub, False, samples, dummy, energy, counts)
             transient += 1
-            d = float(np.max(np.abs(xt - prev) / scale))
-            # the rigid rotation may drift: re-gauge
+            # the rigid rotation may drift: re-gauge th1 = 0
             c = xt[0] / geom.rb2_m
             xt[0] -= c * geom.rb2_m
             xt[3] -= c * geom.rb1_m
-            prev = xt.copy()
-            if d < 1e-6 and k > 10:
-                break
+            last = (last + [xt.copy()])[-5:]
+            if k > 10:
+                found = 0
+                for mper in range(1, min(4, len(last) - 1) + 1):
+                    if float(np.max(np.abs(last[-1] - last[-1 - mper]) / scale)) < 1e-7:
+                        found = mper
+                        break
+                if found:
+                    attractor = found
+                    break
         x0n, T2n, ok, it, res, phi = newton(xt, T2, max_iterations)
         total_it += it
         fl = _floquet_max(phi, geom) if ok else math.inf
@@ -613,10 +625,11 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
     # final pass: samples, energy and contact counts of the periodic orbit
     _period(x0n, T2n, p, tab, harm, h, nsteps, nsub, False, samples, np.zeros((12, 13)), energy, counts)
     return _assemble(cfg, geom, exc, lubrication, samples.copy(), x0n, T2n, ok, total_it, res, fl,
-                     nsteps, transient, energy.copy(), counts.copy(), friction_x_sign)
+                     nsteps, transient, energy.copy(), counts.copy(), friction_x_sign, attractor)
 
 
-def _assemble(cfg, geom, exc, lubrication, st, x0, T2, ok, iters, res, fl, nsteps, transient, energy, counts, xsign):
+def _assemble(cfg, geom, exc, lubrication, st, x0, T2, ok, iters, res, fl, nsteps, transient, energy, counts, xsign,
+              attractor):
     n = cfg.dynamics.positions_per_cycle
     Q = cfg.dynamics.harmonics
     fm = cfg.operating.mesh_frequency_hz
@@ -660,7 +673,8 @@ def _assemble(cfg, geom, exc, lubrication, st, x0, T2, ok, iters, res, fl, nstep
         stable=bool(ok and fl < 1.0), steps_per_cycle=int(nsteps), transient_periods=int(transient),
         energy_j={"mesh_input": float(energy[0]), "torque": float(energy[1]), "friction": float(energy[2]),
                   "dissipated": float(energy[3])},
-        cm_max_ns_per_m=cmax, friction_x_sign=float(xsign))
+        cm_max_ns_per_m=cmax, friction_x_sign=float(xsign),
+        attractor_period=int(1 if (ok and fl < 1.0) else attractor))
 
 
 def pair_kinematics(cfg: Config, result: DynamicsResult) -> PairKinematics:
