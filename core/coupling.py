@@ -13,7 +13,6 @@ them in this order in one process is `solve_coupled`, the in-process reference.
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -165,6 +164,3 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None) -> CoupledResu
     return CoupledResult(converged, len(history), tuple(history), opts.tolerance, dyn, kin, eng, lub,
                          pair_histories(dyn, lub, eng), cfg)
 
-
-def with_frequency(cfg: Config, mesh_frequency_hz: float) -> Config:
-    return cfg.replace(operating=dataclasses.replace(cfg.operating, mesh_frequency_hz=mesh_frequency_hz))
