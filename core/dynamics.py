@@ -52,7 +52,7 @@ from .geometry import mesh_geometry
 from .harmonics import harmonic_amplitudes, harmonic_phases
 
 NTAB = 14   # rows of the coefficient table (see _tables)
-NPAR = 21
+NPAR = 22
 
 
 # ----------------------------------------------------------------------------- numba kernel
@@ -62,7 +62,7 @@ def _coef(tau, p, tab, harm, c):
     """Coefficients at an arbitrary cycle position tau (event sub-steps): km, eps_s and their time
     derivatives from the Fourier series (exact), friction sums linearly interpolated in tab."""
     fm = p[20]
-    km = p[19]; eps = 0.0; dk = 0.0; de = 0.0
+    km = p[19]; eps = p[21]; dk = 0.0; de = 0.0
     for q in range(harm.shape[1]):
         a = 2.0 * np.pi * (q + 1)
         ak = a * tau + harm[1, q]
@@ -336,14 +336,14 @@ def modes(cfg: Config) -> np.ndarray:
     return np.sort(f)[1:]
 
 
-def _params(cfg: Config, friction_x_sign: float, k0: float) -> np.ndarray:
+def _params(cfg: Config, friction_x_sign: float, k0: float, e0: float = 0.0) -> np.ndarray:
     g = mesh_geometry(cfg.gear)
     s = cfg.supports
     return np.array([g.rb1_m, g.rb2_m, s.j1_kg_m2, s.m1_kg, s.j2_kg_m2, s.m2_kg,
                      s.ky1_n_per_m, s.kx1_n_per_m, s.ky2_n_per_m, s.kx2_n_per_m,
                      s.cy1_ns_per_m, s.cx1_ns_per_m, s.cy2_ns_per_m, s.cx2_ns_per_m,
                      s.ct1_nms_per_rad, s.ct2_nms_per_rad, cfg.gear.half_backlash_m,
-                     cfg.operating.torque_nm, float(friction_x_sign), k0, cfg.operating.mesh_frequency_hz], dtype=float)
+                     cfg.operating.torque_nm, float(friction_x_sign), k0, cfg.operating.mesh_frequency_hz, e0], dtype=float)
 
 
 def _pair_friction(cfg: Config, lubrication: PairLubrication | None, tau: np.ndarray):
@@ -409,11 +409,11 @@ def linear_response(cfg: Config, parametric: bool = True):
     T2 = T1 * g.rb2_m / g.rb1_m
     k0 = exc.k0_n_per_m
     l = cfg.gear.half_backlash_m
-    f0 = np.array([T1, 0, 0, -T2, 0, 0]) + k0 * l * gv
+    f0 = np.array([T1, 0, 0, -T2, 0, 0]) + k0 * (l + exc.e0_m) * gv
     # static solution with gauge th1 = 0
     qs = np.zeros(6)
     qs[1:] = np.linalg.lstsq(K[:, 1:], f0, rcond=None)[0]
-    d0 = (gv @ qs) - l
+    d0 = (gv @ qs) - l - exc.e0_m
     wm = 2.0 * math.pi * cfg.operating.mesh_frequency_hz
     nh = max(len(exc.eq_m), len(exc.kq_n_per_m))
     Q = np.zeros((nh, 6), complex)
@@ -529,7 +529,7 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
     T = 1.0 / fm
     nsteps, nsub = steps_per_cycle(cfg, steps_per_mode_period, min_steps)
     h = T / nsteps
-    p = _params(cfg, friction_x_sign, exc.k0_n_per_m)
+    p = _params(cfg, friction_x_sign, exc.k0_n_per_m, exc.e0_m)
     harm = np.ascontiguousarray(np.array([exc.kq_n_per_m, exc.phi_rad, exc.eq_m, exc.psi_rad], dtype=float))
     tab = _tables(cfg, exc, lubrication, nsteps)
     scale = _scales(cfg, exc)

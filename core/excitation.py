@@ -59,6 +59,7 @@ class MeshExcitationSeries:
     eq_m: np.ndarray
     psi_rad: np.ndarray
     source: str = "table2"
+    e0_m: float = 0.0            # mean of eps_s (0 for Table 2; the load-sharing model's relief offset)
 
     def _series(self, tau, amp, ph, deriv: bool):
         tau = np.asarray(tau, dtype=float)
@@ -75,7 +76,7 @@ class MeshExcitationSeries:
         return self._series(tau, self.kq_n_per_m, self.phi_rad, True)
 
     def static_te(self, tau):
-        return self._series(tau, self.eq_m, self.psi_rad, False)
+        return self.e0_m + self._series(tau, self.eq_m, self.psi_rad, False)
 
     def static_te_dtau(self, tau):
         return self._series(tau, self.eq_m, self.psi_rad, True)
@@ -97,8 +98,8 @@ def mesh_excitation(cfg: Config, harmonics: int = 10, n: int = 2048) -> MeshExci
     km = ls.loaded_stiffness_n_per_m
     eps = ls.loaded_te_m - ls.mesh_force_n / km
     k0, ka, kp = fourier_cosine(km, harmonics)
-    _, ea, ep = fourier_cosine(eps, harmonics)
-    return MeshExcitationSeries(k0, ka, kp, ea, ep, "load_sharing")
+    e0, ea, ep = fourier_cosine(eps, harmonics)
+    return MeshExcitationSeries(k0, ka, kp, ea, ep, "load_sharing", float(e0))
 
 
 def mesh_stiffness(tau, exc: MeshExcitationSeries):
