@@ -87,21 +87,20 @@ class CoupledResult:
         return self.residual_history[-1] if self.residual_history else 0.0
 
     def summary(self) -> dict:
-        d = self.dynamics
-        rms = d.rms
+        """The DESIGN §4 `solve --json` object: the dynamics summary with the coupling's fields."""
+        d = self.dynamics.summary()
         op = self.config.operating
-        return {
-            "converged": bool(self.converged), "iterations": int(self.iterations),
-            "residual": float(self.residual), "tolerance": self.tolerance,
-            "residual_history": [float(r) for r in self.residual_history],
-            "dte_rms_m": float(rms["dte_rms_m"]), "fby_rms_n": float(rms["fby_rms_n"]),
-            "fbx_rms_n": float(rms["fbx_rms_n"]), "harmonics": int(self.config.dynamics.harmonics),
-            "cm_max_ns_per_m": float(np.max(self.lubrication.mesh_damping_ns_per_m)),
-            "contact_loss": float(d.contact_loss), "back_contact": float(d.back_contact),
+        d.update({
+            "converged": bool(self.converged and self.dynamics.converged), "iterations": int(self.iterations),
+            "residual": float(self.residual) if self.coupled else d["residual"],
+            "residual_kind": "Eq. 12 mesh force" if self.coupled else d["residual_kind"],
+            "tolerance": self.tolerance, "residual_history": [float(r) for r in self.residual_history],
+            "cm_max_ns_per_m": float(np.max(self.lubrication.mesh_damping_ns_per_m, initial=0.0)),
             "coupled": self.coupled, "friction_form": self.config.ehl.friction_form,
             "mesh_frequency_hz": op.mesh_frequency_hz, "torque_nm": op.torque_nm,
             "temperature_c": op.temperature_c, "rq_m": self.config.roughness.rq_m,
-        }
+        })
+        return d
 
 
 def pair_histories(dyn, lub: PairLubrication, engagement=None) -> PairHistories:
