@@ -1,0 +1,153 @@
+"""Recorder: writes the suite's topics to an MCAP file as rosbag2 would.
+
+    python -m tribodyn.ros_nodes.recorder --ros-args -p output:=recordings/run.mcap
+
+Profile ros2; schemas `ros2msg` with the full concatenated definitions (ours and the standard
+ones); messages `cdr` exactly as received (raw subscription); zstd chunks; channel metadata
+`offered_qos_profiles` (the publishers' offered QoS, YAML as rosbag2 Jazzy writes it) and
+`topic_type_hash`; log_time = receive time, publish_time = the publisher's source timestamp.
+The file is flushed (chunk closed and written) at least every flush_period_s <= 1 s, and closed
+with its summary (statistics, indexes) on SIGINT/SIGTERM, so a killed recorder loses at most
+the last second.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import time
+from pathlib import Path
+
+from tribodyn.ros_env import apply_loopback_env
+
+apply_loopback_env()
+
+import rclpy  # noqa: E402,F401
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from mcap.writer import CompressionType, Writer  # noqa: E402
+
+from ._common import TOPICS, declare, message_class, node_main  # noqa: E402
+from .msgdefs import full_definition, qos_yaml  # noqa: E402
+
+_HIST = {HistoryPolicy.KEEP_LAST: "keep_last", HistoryPolicy.KEEP_ALL: "keep_all"}
+_REL = {ReliabilityPolicy.RELIABLE: "reliable", ReliabilityPolicy.BEST_EFFORT: "best_effort"}
+_DUR = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT_LOCAL: "transient_local"}
+
+
+def default_path(ext: str) -> Path:
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    return Path("recordings") / f"tribodyn-{stamp}.{ext}"
+
+
+def qos_dict(q) -> dict:
+    def ns(d):
+        try:
+            return int(d.nanoseconds)
+        except AttributeError:
+            return 0
+    return {"history": _HIST.get(q.history, "keep_last"), "depth": int(q.depth),
+            "reliability": _REL.get(q.reliability, "reliable"), "durability": _DUR.get(q.durability, "volatile"),
+            "deadline_ns": ns(q.deadline), "lifespan_ns": ns(q.lifespan),
+            "liveliness": "automatic" if int(q.liveliness) in (0, 1) else "manual_by_topic",
+            "liveliness_lease_duration_ns": ns(q.liveliness_lease_duration),
+            "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)}
+
+
+def type_hash_string(h) -> str:
+    try:
+        v = getattr(h, "version", 1)
+        val = bytes(getattr(h, "value"))
+        return f"RIHS{int(v):02d}_" + val.hex() if any(val) else ""
+    except Exception:
+        return ""
+
+
+class Recorder(Node):
+    def __init__(self):
+        super().__init__("recorder", namespace="tribodyn")
+        out = declare(self, "output", "", "MCAP file to write ('' = recordings/tribodyn-<UTC time>.mcap)")
+        topics = declare(self, "topics", [""], "topics to record ('' = every tribodyn topic, /clock, /diagnostics)")
+        self.flush_period = declare(self, "flush_period_s", 1.0, "longest time between flushes [s]", 0.05, 1.0)
+        chunk = declare(self, "chunk_size", 262144, "MCAP chunk size [bytes]", 1024, 64 * 1024 * 1024)
+        self.path = Path(out) if out else default_path("mcap")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.stream = open(self.path, "wb")
+        self.writer = Writer(self.stream, chunk_size=chunk, compression=CompressionType.ZSTD)
+        self.writer.start(profile="ros2", library="tribodyn recorder")
+        wanted = [t for t in topics if t] or list(TOPICS)
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.seq: dict[str, int] = {}
+        self.count = 0
+        self.unflushed = 0
+        self.closed = False
+        for topic in wanted:
+            if topic not in TOPICS:
+                self.get_logger().warning(f"unknown topic {topic}: not recorded")
+                continue
+            type_name, qos = TOPICS[topic]
+            qos = QoSProfile(history=qos.history, depth=max(qos.depth, 256), reliability=qos.reliability,
+                             durability=qos.durability)    # a deep reader queue: the recorder must not drop
+            self.create_subscription(message_class(type_name), topic,
+                                     lambda data, info, t=topic: self.on_message(t, data, info), qos, raw=True)
+        self.create_timer(self.flush_period, self.flush)
+        self.get_logger().info(f"recording {len(wanted)} topics to {self.path}")
+
+    def _channel(self, topic: str) -> int:
+        ch = self.channels.get(topic)
+        if ch is not None:
+            return ch
+        type_name, qos = TOPICS[topic]
+        sid = self.schemas.get(type_name)
+        if sid is None:
+            sid = self.writer.register_schema(type_name, "ros2msg", full_definition(type_name).encode())
+            self.schemas[type_name] = sid
+        infos = self.get_publishers_info_by_topic(topic)
+        offered = [qos_dict(i.qos_profile) for i in infos] or [qos_dict(qos)]
+        type_hash = next((type_hash_string(i.topic_type_hash) for i in infos), "")
+        meta = {"offered_qos_profiles": qos_yaml(offered)}
+        if type_hash:
+            meta["topic_type_hash"] = type_hash
+        ch = self.writer.register_channel(topic, "cdr", sid, meta)
+        self.channels[topic] = ch
+        self.seq[topic] = 0
+        return ch
+
+    def on_message(self, topic: str, data: bytes, info=None):
+        if self.closed:
+            return
+        now = time.time_ns()
+        pub_t = now
+        if isinstance(info, dict) and info.get("source_timestamp"):
+            pub_t = int(info["source_timestamp"])
+        ch = self._channel(topic)
+        self.writer.add_message(ch, log_time=now, data=bytes(data), publish_time=pub_t, sequence=self.seq[topic])
+        self.seq[topic] += 1
+        self.count += 1
+        self.unflushed += 1
+
+    def flush(self):
+        if self.unflushed and not self.closed:
+            self.writer.flush()
+            self.unflushed = 0
+
+    def close(self):
+        if self.closed:
+            return
+        self.closed = True
+        self.writer.finish()
+        self.stream.flush()
+        os.fsync(self.stream.fileno())
+        self.stream.close()
+        msg = f"recorder: wrote {self.count} messages on {len(self.channels)} topics to {self.path}"
+        self.get_logger().info(msg)
+        print(msg, flush=True)
+
+
+def main(args=None):
+    return node_main(Recorder, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

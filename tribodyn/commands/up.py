@@ -1,0 +1,209 @@
+"""`tribodyn up`: the node suite, end to end (DESIGN §4).
+
+Starts the nodes (recorder, rerun bridge, EHL, sensor publisher, dynamics) as separate processes
+under the supervisor, converges the coupled model over the ROS exchange, streams the converged
+signals for --duration seconds of sim time, writes the MCAP recording and the rerun dashboard,
+prints where they are and exits 0 (3 if the coupled solve did not converge, 1 if a node failed).
+Ctrl-C stops every node cleanly. rclpy is imported only inside run().
+"""
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from tribodyn.core.errors import InputError, check_int, check_range
+
+from ._common import add_operating_args, config_from_args, emit_json
+
+
+def _params(args, cfg, record: Path, rrd: Path, n_wait_sensors: int) -> dict:
+    import yaml
+    from tribodyn.ros_nodes.supervisor import DEFAULT_PARAMS
+    p = yaml.safe_load(DEFAULT_PARAMS.read_text())
+    dyn = p["/tribodyn/dynamics"]["ros__parameters"]
+    for key in ("mesh_frequency_hz", "torque_nm", "temperature_c", "rq_um"):
+        dyn.pop(key, None)                   # unset: the CLI's own rules decide (config_from_args)
+    dyn.update(config_file=str(Path(args.config).resolve()) if args.config else "",
+               overrides=list(args.set) or [""], coupled=not args.uncoupled, wait_for_subscribers=2)
+    for opt, key in (("mesh_frequency", "mesh_frequency_hz"), ("temperature", "temperature_c"),
+                     ("torque", "torque_nm"), ("rq", "rq_um")):
+        v = getattr(args, opt)
+        if v is not None:
+            dyn[key] = float(v)
+    sp = p["/tribodyn/sensor_publisher"]["ros__parameters"]
+    sp.update(sample_rate_hz=float(args.sample_rate), duration_s=float(args.duration),
+              real_time_factor=float(args.real_time_factor), noise_std_force_n=float(args.noise_force),
+              noise_std_dte_m=float(args.noise_dte), noise_seed=int(args.seed), wait_for_subscribers=n_wait_sensors,
+              block_size=int(args.block_size))
+    p["/tribodyn/recorder"]["ros__parameters"]["output"] = str(record)
+    rb = p["/tribodyn/rerun_bridge"]["ros__parameters"]
+    rb.update(output=str(rrd), spawn_viewer=bool(args.viewer))
+    return p
+
+
+def _mcap_counts(path: Path) -> dict:
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        summ = make_reader(f).get_summary()
+    if summ is None or summ.statistics is None:
+        raise RuntimeError(f"{path}: no MCAP summary (recorder did not close the file)")
+    topics = {summ.channels[cid].topic: int(n) for cid, n in summ.statistics.channel_message_counts.items()}
+    return {"messages": int(summ.statistics.message_count), "topics": topics}
+
+
+def run(args):
+    cfg = config_from_args(args)                         # bad input: one line, exit 2, nothing started
+    check_range("--duration", args.duration, 0.0, 3600.0, lo_open=True, unit="s")
+    check_range("--sample-rate", args.sample_rate, 1.0, 1e7, unit="Hz")
+    check_range("--real-time-factor", args.real_time_factor, 0.0, 1000.0)
+    check_range("--noise-force", args.noise_force, 0.0, 1e6, unit="N")
+    check_range("--noise-dte", args.noise_dte, 0.0, 1e-2, unit="m")
+    check_range("--timeout", args.timeout, 1.0, 86400.0, unit="s")
+    check_int("--block-size", args.block_size, 1, 1_000_000)
+    check_int("--subscribers", args.subscribers, 0, 100)
+    check_int("--seed", args.seed, 0, 2**31 - 1)
+    from tribodyn.ros_nodes.recorder import default_path
+    record = Path(args.record) if args.record else default_path("mcap")
+    if record.suffix != ".mcap":
+        raise InputError("--record", str(record), "a file name ending in .mcap")
+    rrd = Path(args.rerun) if args.rerun else record.with_suffix(".rrd")
+    if rrd.suffix != ".rrd":
+        raise InputError("--rerun", str(rrd), "a file name ending in .rrd")
+    record, rrd = record.resolve(), rrd.resolve()
+    record.parent.mkdir(parents=True, exist_ok=True)
+    rrd.parent.mkdir(parents=True, exist_ok=True)
+
+    from tribodyn.ros_env import apply_loopback_env
+    apply_loopback_env()
+    import yaml
+    from tribodyn.ros_nodes import _common as rc       # imports rclpy (loopback env applied first)
+    from tribodyn.ros_nodes.supervisor import Supervisor, suite_specs
+    from diagnostic_msgs.msg import DiagnosticArray
+    from tribodyn_msgs.msg import SolutionSummary
+    import rclpy
+
+    say = (lambda m: print(m, file=sys.stderr, flush=True)) if args.json else (lambda m: print(m, flush=True))
+    work = Path(tempfile.mkdtemp(prefix="tribodyn-up-"))
+    params = work / "params.yaml"
+    params.write_text(yaml.safe_dump(_params(args, cfg, record, rrd, 2 + args.subscribers), sort_keys=False))
+    sup = Supervisor(suite_specs(params), log_dir=work / "logs", echo=say)
+    op = cfg.operating
+    say(f"tribodyn up: fm = {op.mesh_frequency_hz:g} Hz, T1 = {op.torque_nm:g} N m, {op.temperature_c:g} C, "
+        f"Rq = {cfg.roughness.rq_m * 1e6:g} um; nodes: {', '.join(s.name for s in sup.specs)} (logs: {work / 'logs'})")
+
+    rc.init([])
+    node = rclpy.create_node("up", namespace="tribodyn")
+    state = {"solution": None, "complete": None, "failed": None}
+
+    def on_solution(m):
+        state["solution"] = m
+
+    def on_diag(arr):
+        for st in arr.status:
+            if st.name.endswith("/sensor_publisher") and st.message == "stream complete":
+                state["complete"] = {kv.key: kv.value for kv in st.values}
+            elif st.name.endswith("/dynamics") and st.message.startswith("run failed"):
+                state["failed"] = st.message
+
+    node.create_subscription(SolutionSummary, "solution", on_solution, rc.LATCHED_QOS)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, rc.DIAG_QOS)
+    t0 = time.monotonic()
+    code, error = 0, ""
+    try:
+        sup.start()
+
+        def wait(pred, timeout_s, what):
+            end = time.monotonic() + timeout_s
+            while not pred():
+                if rc.Stop.requested:
+                    raise KeyboardInterrupt
+                if time.monotonic() > end:
+                    raise TimeoutError(f"no {what} within {timeout_s:g} s")
+                for name in sup.poll():
+                    if name in ("dynamics", "ehl", "sensor_publisher", "recorder"):
+                        raise RuntimeError(f"node {name} ended (log: {sup.children[name].log_path})")
+                if state["failed"]:
+                    raise RuntimeError(state["failed"])
+                rclpy.spin_once(node, timeout_sec=0.05)
+
+        wait(lambda: state["solution"] is not None, args.timeout, "converged solution")
+        sol = state["solution"]
+        say(f"{'converged' if sol.converged else 'NOT converged'} over ROS in {sol.iterations} iterations "
+            f"({sol.solve_wall_s:.2f} s): DTE rms {sol.dte_rms_m:.4g} m, Fby rms {sol.fby_rms_n:.4g} N, "
+            f"Fbx rms {sol.fbx_rms_n:.4g} N, contact loss {sol.contact_loss:.3f}" + (f" [{sol.error}]" if sol.error else ""))
+        if not sol.converged:
+            code, error = 3, sol.error or "not converged"
+        else:
+            rtf = args.real_time_factor
+            budget = (args.duration / rtf if rtf > 0 else args.duration) + 60.0
+            wait(lambda: state["complete"] is not None, budget, "end of the sensor stream")
+            c = state["complete"]
+            say(f"streamed {c.get('samples')} samples x {c.get('channels')} channels in {c.get('blocks')} blocks "
+                f"at {float(c.get('sample_rate_hz', 0)):g} S/s ({args.duration:g} s sim time, "
+                f"wall {float(c.get('wall_s', 0)):.2f} s)")
+            # best-effort blocks still in flight reach the recorder and the bridge
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+    except KeyboardInterrupt:
+        code, error = 130, "interrupted"
+    except (TimeoutError, RuntimeError) as exc:
+        code, error = 1, str(exc)
+    finally:
+        codes = sup.stop()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    out = {"converged": bool(state["solution"].converged) if state["solution"] is not None else False,
+           "recording": str(record), "rerun": str(rrd), "logs": str(work / "logs"),
+           "wall_s": round(time.monotonic() - t0, 3), "node_exit_codes": codes}
+    if state["solution"] is not None:
+        s = state["solution"]
+        out.update(run_id=s.run_id, iterations=int(s.iterations), residual_history=list(s.residual_history),
+                   dte_rms_m=s.dte_rms_m, fby_rms_n=s.fby_rms_n, fbx_rms_n=s.fbx_rms_n,
+                   contact_loss=s.contact_loss, solve_wall_s=s.solve_wall_s)
+    if state["complete"]:
+        out["stream"] = state["complete"]
+    try:
+        out["mcap"] = _mcap_counts(record)
+        say(f"recording: {record} ({out['mcap']['messages']} messages on {len(out['mcap']['topics'])} topics)")
+    except Exception as exc:  # a missing/unfinished file is a failure of the run
+        code = code or 1
+        error = error or f"recording: {exc}"
+    if rrd.is_file() and rrd.stat().st_size > 0:
+        say(f"dashboard: {rrd} (open with: rerun {rrd})")
+    else:
+        code = code or 1
+        error = error or f"rerun recording {rrd} not written"
+    if any(c not in (0, None) for c in codes.values()) and code == 0:
+        code, error = 1, f"a node exited with an error: {codes} (logs: {work / 'logs'})"
+    if error:
+        out["error"] = error
+        print(f"tribodyn up: error: {error}", file=sys.stderr)
+    if args.json:
+        emit_json(out)
+    return code
+
+
+def register(sub):
+    p = sub.add_parser("up", help="run the ROS 2 node suite: converge over ROS, stream, record, dashboard")
+    add_operating_args(p)
+    p.add_argument("--uncoupled", action="store_true", help="dynamics alone (Fs = Fr = cm = 0), no EHL exchange")
+    p.add_argument("--duration", type=float, default=2.0, metavar="S", help="sim time streamed [s] (default 2)")
+    p.add_argument("--record", metavar="FILE.mcap", help="MCAP recording (default recordings/tribodyn-<UTC>.mcap)")
+    p.add_argument("--rerun", metavar="FILE.rrd", help="rerun recording (default: the MCAP name with .rrd)")
+    p.add_argument("--viewer", action="store_true", help="also open a live rerun viewer")
+    p.add_argument("--sample-rate", type=float, default=51200.0, metavar="HZ", help="sensor rate per channel")
+    p.add_argument("--block-size", type=int, default=1024, metavar="N", help="samples per SensorBlock")
+    p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X", help="sim s per wall s (0: max)")
+    p.add_argument("--noise-force", type=float, default=0.0, metavar="N", help="bearing force noise std [N]")
+    p.add_argument("--noise-dte", type=float, default=0.0, metavar="M", help="DTE noise std [m]")
+    p.add_argument("--seed", type=int, default=0, help="noise seed")
+    p.add_argument("--subscribers", type=int, default=0, metavar="N",
+                   help="external subscribers of the sensor stream to wait for before streaming (10 s at most)")
+    p.add_argument("--timeout", type=float, default=1800.0, metavar="S", help="longest coupled solve [s]")
+    p.add_argument("--json", action="store_true", help="print one JSON object (progress goes to stderr)")
+    p.set_defaults(func=run)
