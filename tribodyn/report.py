@@ -1,0 +1,307 @@
+"""`tribodyn report`: the paper's Figs 5-12 redone, and the DESIGN §2 claims checked.
+
+Computes (or reloads from OUT/data/*.npz) the coupled sweeps and time histories, writes PNG
+figures and OUT/report.md: each claim beside tribodyn's number, the tolerance used and pass/fail.
+matplotlib (extra `tribodyn[report]`) is imported only here.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tribodyn.core.config import Config, Roughness, load_config
+from tribodyn.core.geometry import mesh_geometry
+from tribodyn.core.study import coupled_point, coupled_sweep
+from tribodyn.core.sweep import progress_bar, sweep_frequencies
+
+ROUGHNESS_UM = (0.0, 0.3, 0.66)
+HISTORY_FREQS = (1450.0, 2150.0, 3000.0)
+TEMPERATURES = (30.0, 60.0, 90.0)
+
+
+@dataclass(frozen=True)
+class Plan:
+    step_hz: float
+    overrides: dict
+    label: str
+
+
+PLANS = {
+    "full": Plan(100.0, {}, "paper resolution: 100 Hz steps, default grids"),
+    "quick": Plan(250.0, {"ehl.grid_points": 256, "ehl.max_dx_m": 3e-6, "dynamics.positions_per_cycle": 64},
+                  "quick: 250 Hz steps, 256 EHL nodes, 64 positions a cycle"),
+}
+
+
+def _cfg(base: Config, rq_um: float = 0.0, t_c: float = 90.0, f_hz: float | None = None) -> Config:
+    op = dataclasses.replace(base.operating, temperature_c=t_c,
+                             mesh_frequency_hz=f_hz or base.operating.mesh_frequency_hz)
+    return base.replace(roughness=Roughness.from_rq(rq_um * 1e-6, base.roughness.seed), operating=op)
+
+
+def _rows(sweep) -> dict:
+    keys = ("mesh_frequency_hz", "dte_rms_m", "fby_rms_n", "fbx_rms_n", "contact_loss", "converged", "iterations",
+            "residual", "cm_max_ns_per_m")
+    return {k: [float(r[k]) for r in sweep.rows] for k in keys}
+
+
+def _pair_hist(res) -> dict:
+    g = mesh_geometry(res.config.gear)
+    tau = np.asarray(res.dynamics.cycle_position)
+    r1 = np.stack([g.r1_at(tau + j) for j in range(res.pairs.in_contact.shape[0])])
+    r2 = np.stack([g.r2_at(tau + j) for j in range(res.pairs.in_contact.shape[0])])
+    p = res.pairs
+    return {"tau": tau.tolist(), "fs": p.sliding_friction_n.tolist(), "fr": p.rolling_friction_n.tolist(),
+            "cm": p.mesh_damping_ns_per_m.tolist(), "in_contact": p.in_contact.tolist(),
+            "r1": r1.tolist(), "r2": r2.tolist(), "wt": p.tooth_force_n.tolist(),
+            "dte": np.asarray(res.dynamics.dte_m).tolist(), "summary": {k: v for k, v in res.summary().items()},
+            "pitch_position": g.pitch_position, "contact_ratio": g.contact_ratio,
+            "engagement_position": np.asarray(res.lubrication.engagement_position).tolist(),
+            "engagement_cm": np.asarray(res.lubrication.mesh_damping_ns_per_m).tolist(),
+            "engagement_fs": np.asarray(res.lubrication.sliding_friction_n).tolist(),
+            "engagement_fr": np.asarray(res.lubrication.rolling_friction_n).tolist()}
+
+
+def compute(plan: Plan, workers: int, log=sys.stderr) -> dict:
+    base = load_config(None, plan.overrides)
+    freqs = sweep_frequencies(500.0, 3500.0, plan.step_hz, "up")
+    data: dict = {"plan": plan.label, "overrides": plan.overrides, "sweeps": {}, "histories": {},
+                  "temperature_sweeps": {}, "timing_s": {}}
+    with ProcessPoolExecutor(workers) as pool:
+        for rq in ROUGHNESS_UM:
+            t0 = time.time()
+            log.write(f"sweep Rq = {rq} um, 90 C\n")
+            s = coupled_sweep(_cfg(base, rq), freqs, executor=pool, progress=progress_bar(log))
+            data["sweeps"][str(rq)] = _rows(s)
+            data["timing_s"][f"sweep_rq{rq}"] = time.time() - t0
+        for t_c in TEMPERATURES[:-1]:
+            log.write(f"sweep Rq = 0.3 um, {t_c:g} C\n")
+            s = coupled_sweep(_cfg(base, 0.3, t_c), freqs, executor=pool, progress=progress_bar(log))
+            data["temperature_sweeps"][str(t_c)] = _rows(s)
+        data["temperature_sweeps"]["90.0"] = data["sweeps"]["0.3"]
+        jobs = {}
+        for f in HISTORY_FREQS:
+            for rq in (0.0, 0.66):
+                jobs[f"{f:g}_{rq}_90"] = _cfg(base, rq, 90.0, f)
+        for t_c in TEMPERATURES[:-1]:
+            for rq in (0.0, 0.66):
+                jobs[f"3000_{rq}_{t_c:g}"] = _cfg(base, rq, t_c, 3000.0)
+        log.write(f"time histories: {len(jobs)} points\n")
+        futs = {k: pool.submit(coupled_point, c) for k, c in jobs.items()}
+        for k, fut in futs.items():
+            data["histories"][k] = _pair_hist(fut.result())
+    return data
+
+
+# ----------------------------------------------------------------------------- claims
+
+def _peak(f, y, lo, hi):
+    f, y = np.asarray(f), np.asarray(y)
+    m = (f >= lo) & (f <= hi)
+    i = int(np.argmax(np.where(m, y, -np.inf)))
+    return float(f[i]), float(y[i])
+
+
+def claims(data: dict) -> list[dict]:
+    out = []
+
+    def add(claim, value, expected, tol, ok):
+        out.append({"claim": claim, "tribodyn": value, "paper": expected, "tolerance": tol, "pass": bool(ok)})
+
+    sw = data["sweeps"]
+    sm = sw["0.0"]
+    f1, a1 = _peak(sm["mesh_frequency_hz"], sm["dte_rms_m"], 1000, 2200)
+    f2, a2 = _peak(sm["mesh_frequency_hz"], sm["dte_rms_m"], 2200, 3500)
+    step = data.get("step_hz", 100.0)
+    add("DTE rms peak near 1450 Hz (smooth)", f"{f1:.0f} Hz, {a1 * 1e6:.2f} um", "1450 Hz",
+        f"+-max(5%, one step)", abs(f1 - 1450) <= max(0.05 * 1450, step))
+    add("DTE rms peak near 3000 Hz (smooth)", f"{f2:.0f} Hz, {a2 * 1e6:.2f} um", "3000 Hz",
+        f"+-max(5%, one step)", abs(f2 - 3000) <= max(0.05 * 3000, step))
+    add("3000 Hz DTE peak larger than 1450 Hz peak", f"{a2 / a1:.2f} (ratio 3000/1450)", "> 1", "ratio > 1", a2 > a1)
+    fy1, _ = _peak(sm["mesh_frequency_hz"], sm["fby_rms_n"], 1000, 2200)
+    fy2, _ = _peak(sm["mesh_frequency_hz"], sm["fby_rms_n"], 2200, 3500)
+    add("Fby rms peaks at 1450 and 3000 Hz", f"{fy1:.0f}, {fy2:.0f} Hz", "1450, 3000 Hz", "+-max(5%, one step)",
+        abs(fy1 - 1450) <= max(72.5, step) and abs(fy2 - 3000) <= max(150, step))
+    d = [np.asarray(sw[k]["dte_rms_m"]) for k in ("0.0", "0.3", "0.66")]
+    spread = float(np.max(np.abs(d[2] - d[0]) / np.maximum(d[0], 1e-30)))
+    add("Roughness curves of DTE rms nearly overlap", f"max rel. difference {spread:.1%}", "nearly overlap", "< 10%",
+        spread < 0.10)
+    cl = max(max(sw[k]["contact_loss"]) for k in sw)
+    add("No apparent separation (contact loss) at 340 N m", f"max contact-loss fraction {cl:.2f}", "none", "== 0",
+        cl == 0.0)
+    fx = [np.asarray(sw[k]["fbx_rms_n"]) for k in ("0.0", "0.3", "0.66")]
+    fpx, _ = _peak(sm["mesh_frequency_hz"], sw["0.66"]["fbx_rms_n"], 1000, 2600)
+    add("Fbx rms primary resonance near 1700 Hz (Rq 0.66)", f"{fpx:.0f} Hz", "1700 Hz", "+-max(5%, one step)",
+        abs(fpx - 1700) <= max(85, step))
+    i17 = int(np.argmin(np.abs(np.asarray(sm["mesh_frequency_hz"]) - 1700)))
+    v = [float(x[i17]) for x in fx]
+    add("Fbx rms at 1700 Hz rises with roughness", " < ".join(f"{x:.1f}" for x in v) + " N", "smooth < 0.3 < 0.66",
+        "strict order", v[0] < v[1] < v[2])
+    ts = data["temperature_sweeps"]
+    vt = [float(np.asarray(ts[k]["fbx_rms_n"])[i17]) for k in ("30.0", "60.0", "90.0")]
+    add("Rq 0.3: Fbx rms at 1700 Hz lowest at 60 C of 30/60/90 C", ", ".join(f"{x:.1f}" for x in vt) + " N",
+        "60 C lowest", "strict", vt[1] < vt[0] and vt[1] < vt[2])
+    h = data["histories"]
+    cm_s = max(h["3000_0.0_90"]["engagement_cm"])
+    cm_r = max(h["3000_0.66_90"]["engagement_cm"])
+    add("cm at 3000 Hz, smooth, peak about 100 N s/m", f"{cm_s:.1f} N s/m", "~100 N s/m", "factor 2", 50 <= cm_s <= 200)
+    add("cm at 3000 Hz, Rq 0.66, peak about 3000 N s/m", f"{cm_r:.0f} N s/m", "~3000 N s/m", "factor 2",
+        1500 <= cm_r <= 6000)
+    for rq in ("0.0", "0.66"):
+        e = h[f"3000_{rq}_90"]
+        s = np.asarray(e["engagement_position"])
+        cm = np.asarray(e["engagement_cm"])
+        sp = float(s[int(np.argmax(cm))])
+        ends = max(cm[0], cm[-1])
+        add(f"cm at 3000 Hz (Rq {rq}) peaks near the pitch point, lowest at SAP and tip",
+            f"peak at s = {sp:.2f} (pitch {e['pitch_position']:.2f}); ends/peak = {ends / cm.max():.2f}",
+            "peak at pitch", "|s - s_pitch| <= 0.25 and ends < 50% of peak",
+            abs(sp - e["pitch_position"]) <= 0.25 and ends < 0.5 * cm.max())
+    c60 = max(h["3000_0.66_60"]["engagement_cm"])
+    add("cm at 90 C below cm at 60 C (3000 Hz, Rq 0.66)", f"{cm_r:.0f} < {c60:.0f} N s/m", "90 C < 60 C", "strict",
+        cm_r < c60)
+    e = h["3000_0.66_90"]
+    s = np.asarray(e["engagement_position"])
+    fs = np.asarray(e["engagement_fs"])
+    fr = np.asarray(e["engagement_fr"])
+    before = np.median(fs[s < e["pitch_position"] - 0.1])
+    after = np.median(fs[s > e["pitch_position"] + 0.1])
+    add("Fs reverses across the pitch point ((Fs)1, (Fs)2 oppose)", f"median before {before:.1f} N, after {after:.1f} N",
+        "opposite signs", "sign change", before * after < 0)
+    frac = float(np.max(np.abs(fr)) / max(np.max(np.abs(fs)), 1e-30))
+    add("|Fr| << |Fs|", f"max|Fr|/max|Fs| = {frac:.3f}", "<< 1", "< 0.2", frac < 0.2)
+    fsmax = {k: max(abs(x) for x in np.asarray(h[k]["engagement_fs"]).ravel()) for k in h}
+    add("Fs grows with roughness (3000 Hz)", f"{fsmax['3000_0.0_90']:.1f} -> {fsmax['3000_0.66_90']:.1f} N",
+        "rough > smooth", "strict", fsmax["3000_0.66_90"] > fsmax["3000_0.0_90"])
+    add("Fs largest at 3000 Hz, smaller at 2150 Hz (Rq 0.66)",
+        f"{fsmax['2150_0.66_90']:.1f} (2150) vs {fsmax['3000_0.66_90']:.1f} N (3000)", "3000 > 2150", "strict",
+        fsmax["3000_0.66_90"] > fsmax["2150_0.66_90"])
+    return out
+
+
+# ----------------------------------------------------------------------------- figures
+
+def figures(data: dict, out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    paths = []
+    styles = {"0.0": ("-", "smooth"), "0.3": ("--", "Rq 0.3 um"), "0.66": (":", "Rq 0.66 um")}
+
+    def save(fig, name):
+        p = out / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    fig, ax = plt.subplots(2, 1, figsize=(7, 7), sharex=True)
+    for k, (ls, lab) in styles.items():
+        s = data["sweeps"][k]
+        ax[0].plot(s["mesh_frequency_hz"], np.asarray(s["dte_rms_m"]) * 1e6, "o" + ls, ms=3, label=lab)
+        ax[1].plot(s["mesh_frequency_hz"], np.asarray(s["fby_rms_n"]) * 1e-3, "o" + ls, ms=3, label=lab)
+    ax[0].set_ylabel("(eps_d)rms [um]"); ax[1].set_ylabel("(Fby)rms [kN]"); ax[1].set_xlabel("fm [Hz]")
+    ax[0].legend(); ax[0].set_title("Fig. 5: roughness, 90 C, 340 N m")
+    save(fig, "fig05_dte_fby_vs_fm.png")
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k, (ls, lab) in styles.items():
+        s = data["sweeps"][k]
+        ax.plot(s["mesh_frequency_hz"], s["fbx_rms_n"], "o" + ls, ms=3, label=lab)
+    ax.set_xlabel("fm [Hz]"); ax.set_ylabel("(Fbx)rms [N]"); ax.legend(); ax.set_title("Fig. 10: Fbx vs roughness, 90 C")
+    save(fig, "fig10_fbx_vs_fm.png")
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k in ("30.0", "60.0", "90.0"):
+        s = data["temperature_sweeps"][k]
+        ax.plot(s["mesh_frequency_hz"], s["fbx_rms_n"], "o-", ms=3, label=f"{float(k):g} C")
+    ax.set_xlabel("fm [Hz]"); ax.set_ylabel("(Fbx)rms [N]"); ax.legend(); ax.set_title("Fig. 11: Fbx vs inlet temperature, Rq 0.3 um")
+    save(fig, "fig11_fbx_temperature.png")
+
+    h = data["histories"]
+    for name, key, ylab, title in (("fig06_fs.png", "fs", "Fs [N]", "Fig. 6: sliding friction per pair"),
+                                   ("fig07_fr.png", "fr", "Fr [N]", "Fig. 7: rolling friction per pair"),
+                                   ("fig09_cm.png", "cm", "cm [N s/m]", "Fig. 9: mesh damping per pair")):
+        fig, ax = plt.subplots(2, 3, figsize=(11, 6), sharex=True)
+        for i, rq in enumerate(("0.0", "0.66")):
+            for j, f in enumerate(HISTORY_FREQS):
+                e = h[f"{f:g}_{rq}_90"]
+                tau = np.asarray(e["tau"])
+                arr = np.asarray(e[key])
+                for n in range(arr.shape[0]):
+                    ax[i, j].plot(tau, arr[n], lw=1, label=f"pair {n + 1}")
+                ax[i, j].plot(tau, arr.sum(0), "k-", lw=1.5, label="sum")
+                ax[i, j].set_title(f"{f:g} Hz, {'smooth' if rq == '0.0' else 'Rq 0.66 um'}", fontsize=9)
+                ax[i, j].set_ylabel(ylab)
+        for j in range(3):
+            ax[1, j].set_xlabel("mesh cycle t/Tm")
+        ax[0, 0].legend(fontsize=7); fig.suptitle(title)
+        save(fig, name)
+
+    fig, ax = plt.subplots(1, 3, figsize=(11, 3.5))
+    for j, f in enumerate(HISTORY_FREQS):
+        e = h[f"{f:g}_0.66_90"]
+        fs, fr, r1, r2 = (np.asarray(e[k]) for k in ("fs", "fr", "r1", "r2"))
+        ax[j].plot(e["tau"], ((fs - fr) * r1).sum(0), "-", label="sum (Fs-Fr) R1")
+        ax[j].plot(e["tau"], ((fs + fr) * r2).sum(0), ":", label="sum (Fs+Fr) R2")
+        ax[j].set_title(f"{f:g} Hz, Rq 0.66 um", fontsize=9); ax[j].set_xlabel("t/Tm"); ax[j].set_ylabel("N m")
+    ax[0].legend(fontsize=7); fig.suptitle("Fig. 8: friction moments")
+    save(fig, "fig08_moments.png")
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    for i, rq in enumerate(("0.0", "0.66")):
+        for t_c in TEMPERATURES:
+            e = h[f"3000_{rq}_{t_c:g}"]
+            ax[i].plot(e["engagement_position"], e["engagement_cm"], label=f"{t_c:g} C")
+        ax[i].axvline(h[f"3000_{rq}_90"]["pitch_position"], color="grey", lw=0.8)
+        ax[i].set_title(f"cm along the engagement, 3000 Hz, {'smooth' if rq == '0.0' else 'Rq 0.66 um'}", fontsize=9)
+        ax[i].set_xlabel("engagement position s [mesh periods from SAP]"); ax[i].set_ylabel("cm [N s/m]")
+    ax[0].legend(); save(fig, "fig12_cm_temperature.png")
+    return paths
+
+
+def markdown(data: dict, rows: list[dict], figs: list[Path], cmd: str) -> str:
+    lines = ["# tribodyn vs Li & Kahraman (2013): reproduction report", "",
+             f"Generated by `{cmd}` ({data['plan']}). Inputs: the paper's example (Tables 1-2, 340 N m), "
+             "DESIGN §1 defaults for everything the paper does not print. Nothing was tuned to agree.", "",
+             "| claim (DESIGN §2) | tribodyn | paper | tolerance | result |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['claim']} | {r['tribodyn']} | {r['paper']} | {r['tolerance']} | "
+                     f"{'pass' if r['pass'] else '**fail**'} |")
+    n_pass = sum(r["pass"] for r in rows)
+    lines += ["", f"{n_pass} of {len(rows)} claims pass.", ""]
+    conv = [all(s["converged"]) for s in data["sweeps"].values()]
+    lines += [f"All sweep points converged (Eq. 12 < 1e-5): {all(conv)}.", ""]
+    if data.get("timing_s"):
+        lines.append("Timing: " + ", ".join(f"{k} {v:.0f} s" for k, v in data["timing_s"].items()) + ".")
+        lines.append("")
+    lines += [f"![{p.stem}]({p.name})" for p in figs]
+    return "\n".join(lines) + "\n"
+
+
+def run_report(out: Path, plan_name: str = "full", workers: int = 2, reuse: bool = True, log=sys.stderr) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    data_path = out / "data.json"
+    plan = PLANS[plan_name]
+    if reuse and data_path.is_file():
+        data = json.loads(data_path.read_text())
+        log.write(f"reusing {data_path} (delete it to recompute)\n")
+    else:
+        t0 = time.time()
+        data = compute(plan, workers, log)
+        data["step_hz"] = plan.step_hz
+        data["timing_s"]["total"] = time.time() - t0
+        data_path.write_text(json.dumps(data))
+    rows = claims(data)
+    figs = figures(data, out)
+    cmd = f"tribodyn report --plan {plan_name} --out {out}"
+    md = out / "report.md"
+    md.write_text(markdown(data, rows, figs, cmd))
+    return md
