@@ -55,6 +55,7 @@ import numpy as np
 import scipy.fft as sfft
 import scipy.linalg as sla
 
+from . import ehl_kernels as kern
 from . import hertz
 from .config import EHLOptions, GearPair, LubricantState, Roughness
 from .errors import ConvergenceError, InputError
@@ -68,6 +69,8 @@ SMOOTH_STEPS = 256               # time steps of a smooth engagement (rule above
 TOL_DP = 1e-7                    # Newton: max |dp| / p_H
 TOL_LOAD = 1e-7                  # Newton: |dx sum p - w| / w
 MAX_NEWTON = 60
+FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
+MAX_NEWTON_START = 400           # the steady start moves the cavitation boundary about a node an iteration
 DEBUG = False
 MAX_STEP = 2.0
 ROUGH_RAMP = 40                  # pseudo-steps fading the roughness in at the start of contact
@@ -162,54 +165,54 @@ class _Step:
 
 
 class _Fields:
-    __slots__ = ("closure", "h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m")
+    __slots__ = ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m", "carry", "cav")
 
 
-def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub) -> _Fields:
+def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray) -> _Fields:
+    """Film, lubricant properties, flow coefficient and their derivatives for pressure p; cav is the
+    cavitated set used for the mass carried through cavitation."""
     F = _Fields()
     x = grid.x
     h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
     rho, drho = lb.rho(p)
     eta, dlneta = lb.eta(p)
     contact = h <= CONTACT_FILM_M
-    hp = np.where(contact, CONTACT_FILM_M, h)
+    hp = np.maximum(h, CONTACT_FILM_M)
     s = eta * abs(st.us) / (lb.tau0 * hp)
     s2 = s * s
     sq = np.sqrt(1.0 + s2)
     etas = eta / sq
-    f = np.where(contact, 0.0, rho * hp**3 / (12.0 * etas))
+    # unified Reynolds: the pressure flow vanishes continuously at the contact film,
+    # f = rho (h^3 - h_c^3) / (12 eta*) (reduced equation where h <= h_c)
+    h3 = hp**3 - CONTACT_FILM_M**3
+    c0 = rho / (12.0 * etas)
+    f = c0 * h3
     F.h, F.rho, F.drho, F.eta, F.dlneta, F.etas, F.contact = h, rho, drho, eta, dlneta, etas, contact
     F.f = f
-    F.fh = f * (3.0 - s2 / (1.0 + s2)) / hp
+    F.fh = np.where(contact, 0.0, c0 * (3.0 * hp * hp - h3 * s2 / ((1.0 + s2) * hp)))
     F.fp = f * (drho / rho - dlneta / (1.0 + s2))
     F.m = rho * h
-    # contact nodes downstream of a cavitated node: the Reynolds-condition film there is not full,
-    # so the transported (rho h) of the reduced equation is undefined; close the gap at h = h_c instead
-    cl = np.zeros(p.shape[0], dtype=bool)
-    cl[1:] = contact[1:] & (p[:-1] <= 0.0)
-    cl[0] = cl[-1] = False
-    F.closure = cl
+    F.cav = cav
+    F.carry = kern.carried_mass(F.m, rho * CONTACT_FILM_M, cav)
     return F
 
 
 def _residual(p, F: _Fields, st: _Step, dx: float) -> np.ndarray:
-    f, m = F.f, F.m
+    f, m, carry = F.f, F.m, F.carry
     fe = 0.5 * (f[1:-1] + f[2:])
     fw = 0.5 * (f[:-2] + f[1:-1])
     R = np.empty_like(p)
     R[0] = p[0]
     R[-1] = p[-1]
-    R[1:-1] = (fe * (p[2:] - p[1:-1]) - fw * (p[1:-1] - p[:-2])) / dx**2 - st.ur * (m[1:-1] - m[:-2]) / dx
+    R[1:-1] = (fe * (p[2:] - p[1:-1]) - fw * (p[1:-1] - p[:-2])) / dx**2 - st.ur * (m[1:-1] - carry[:-2]) / dx
     if st.inv_dt:
         R[1:-1] -= (m[1:-1] - st.m_old[1:-1]) * st.inv_dt
-    cl = F.closure
-    if cl.any():
-        R[cl] = -(st.ur / dx + st.inv_dt) * (m[cl] - F.rho[cl] * CONTACT_FILM_M)
     return R
 
 
 def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
-    """Tridiagonal A_p (d R / d p at fixed h) and A_h (d R / d h) as (sub, diag, sup) rows."""
+    """Tridiagonal A_p (d R / d p at fixed h) and A_h (d R / d h) as (sub, diag, sup) rows.
+    The carried mass through a cavitated stretch is taken as constant (approximate Newton there)."""
     n = p.shape[0]
     f, fh, fp, rho, drho, h = F.f, F.fh, F.fp, F.rho, F.drho, F.h
     ur, idt = st.ur, st.inv_dt
@@ -222,18 +225,13 @@ def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
     fe = 0.5 * (f[1:-1] + f[2:])
     fw = 0.5 * (f[:-2] + f[1:-1])
     c = ur / dx + idt
-    ap[0, i] = fw / dx2 - 0.5 * fp[:-2] * dpw + ur / dx * h[:-2] * drho[:-2]
+    up = np.where(F.cav[:-2] | (h[:-2] < CONTACT_FILM_M), 0.0, ur / dx)   # upwind neighbour in full film
+    ap[0, i] = fw / dx2 - 0.5 * fp[:-2] * dpw + up * h[:-2] * drho[:-2]
     ap[1, i] = -(fe + fw) / dx2 + 0.5 * fp[1:-1] * (dpe - dpw) - c * h[1:-1] * drho[1:-1]
     ap[2, i] = fe / dx2 + 0.5 * fp[2:] * dpe
-    ah[0, i] = -0.5 * fh[:-2] * dpw + ur / dx * rho[:-2]
+    ah[0, i] = -0.5 * fh[:-2] * dpw + up * rho[:-2]
     ah[1, i] = 0.5 * fh[1:-1] * (dpe - dpw) - c * rho[1:-1]
     ah[2, i] = 0.5 * fh[2:] * dpe
-    cl = F.closure
-    if cl.any():
-        ap[:, cl] = 0.0
-        ah[:, cl] = 0.0
-        ap[1, cl] = -c * (h[cl] - CONTACT_FILM_M) * drho[cl]
-        ah[1, cl] = -c * rho[cl]
     ap[:, fixed] = 0.0
     ah[:, fixed] = 0.0
     ap[1, fixed] = 1.0
@@ -241,14 +239,14 @@ def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
 
 
 def _diag(p, F: _Fields, st: _Step, dx: float, k0: float) -> np.ndarray:
-    """Diagonal of d R / d p (with the self-influence K0 of the deflection); -1 at the boundary rows."""
+    """Diagonal of d R / d p (with the self-influence K0 of the deflection), negative."""
     f = F.f
     d = np.full(p.shape[0], -1.0)
     fe = 0.5 * (f[1:-1] + f[2:])
     fw = 0.5 * (f[:-2] + f[1:-1])
     c = st.ur / dx + st.inv_dt
-    d[1:-1] = -(fe + fw) / dx**2 - c * (F.rho[1:-1] * k0 + F.h[1:-1] * F.drho[1:-1]) + st.ur / dx * F.rho[:-2] * 0.0
-    return np.where(d < 0, d, -1e-300) if False else np.minimum(d, -1e-300)
+    d[1:-1] = -(fe + fw) / dx**2 - c * (F.rho[1:-1] * k0 + F.h[1:-1] * F.drho[1:-1])
+    return np.minimum(d, -1e-300)
 
 
 def _jacobian(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float) -> np.ndarray:
@@ -272,13 +270,18 @@ def _jacobian(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float) -> n
 
 
 class _Solver:
-    """Newton / chord iteration for one time step with a reusable LU factorisation."""
+    """Newton / chord iteration for one time step with a reusable LU factorisation.
+
+    Cavitation: semi-smooth Newton on min(p, -R/|J_ii|) (a node is held at p = 0 when its local
+    Newton update would go negative). After FREEZE_AFTER iterations the cavitated set may only grow
+    (free nodes driven negative join it), which rules out cycling between sets."""
 
     def __init__(self, grid: Grid, lb: _Lub, p_scale: float, h_scale: float):
         self.grid, self.lb = grid, lb
         self.p_scale, self.h_scale = p_scale, h_scale
         self.lu = None
         self.row_scale = None
+        self.fixed = None
         self.n_factor = 0
         self.n_iter = 0
         self.n_fft = 0
@@ -293,52 +296,61 @@ class _Solver:
         self.fixed = fixed.copy()
         self.n_factor += 1
 
-    def solve(self, p, h0, st: _Step, where: str):
+    def solve(self, p, h0, st: _Step, where: str, max_iter: int = MAX_NEWTON, freeze_after: int = FREEZE_AFTER,
+              cav=None):
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
         ps = self.p_scale
         last_dp = math.inf
         stalled = False
         mx = eload = math.inf
-        for it in range(MAX_NEWTON):
-            F = _fields(p, h0, st, grid, lb)
+        frozen = False
+        fixed = (p <= 0.0) if cav is None else cav.copy()
+        fixed[0] = fixed[-1] = True
+        for it in range(max_iter):
+            F = _fields(p, h0, st, grid, lb, fixed)
             self.n_fft += 1
             R = _residual(p, F, st, dx)
-            # complementarity p >= 0, R <= 0, p R = 0 (semi-smooth Newton on min(p, -R / |J_ii|)):
-            # a node is held at p = 0 when the local Newton update would make it negative
-            jdiag = _diag(p, F, st, dx, grid.kern[0])
-            fixed = p + R / np.abs(jdiag) <= 0.0
-            fixed[0] = fixed[-1] = True
+            if not frozen:
+                jdiag = _diag(p, F, st, dx, grid.kern[0])
+                fixed = p + R / np.abs(jdiag) <= 0.0
+                fixed[0] = fixed[-1] = True
+                frozen = it + 1 >= freeze_after
+                if not np.array_equal(fixed, F.cav):    # the carried mass depends on the set
+                    F.cav = fixed
+                    F.carry = kern.carried_mass(F.m, F.rho * CONTACT_FILM_M, fixed)
+                    R = _residual(p, F, st, dx)
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
-            fresh = (self.lu is None or stalled or not np.array_equal(fixed, self.fixed)
-                     or not np.array_equal(F.contact, self.contact))
+            fresh = self.lu is None or stalled or not np.array_equal(fixed, self.fixed)
             if fresh:
                 self._factor(p, F, st, fixed)
-                self.contact = F.contact
             rhs = -np.concatenate([R, [eload]]) * self.row_scale
             d = sla.lu_solve(self.lu, rhs, check_finite=False)
             dp = d[:n] * ps
             dh0 = d[n] * self.h_scale
             mx = np.abs(dp).max() / ps
             lam = 1.0 if mx < MAX_STEP else MAX_STEP / mx   # damping: no step above MAX_STEP reference pressures
-            p = np.maximum(p + lam * dp, 0.0)     # projection onto p >= 0
+            p = p + lam * dp
+            if frozen:
+                fixed = fixed | (p < 0.0)
+            p = np.maximum(p, 0.0)                # projection onto p >= 0
             h0 = h0 + lam * dh0
             self.n_iter += 1
             eload = abs(dx * p.sum() - st.w) / st.w
-            if lam == 1.0 and mx < TOL_DP and eload < TOL_LOAD and p.min() > -TOL_DP * ps:
-                p = np.maximum(p, 0.0)
-                eload = abs(dx * p.sum() - st.w) / st.w
-                F = _fields(p, h0, st, grid, lb)
+            if DEBUG:
+                im = int(np.argmax(np.abs(dp)))
+                print(f"  im {im} p {p[im]/ps:.3f} h {F.h[im]:.3e} c {F.contact[im]} fx {fixed[im]} dp {dp[im]/ps:.3f} "
+                      f"h_nbr {np.array2string(F.h[im-2:im+3], precision=2)} p_nbr {np.array2string(p[im-2:im+3]/ps, precision=2)}")
+                print(f"  it {it} mx {mx:.3e} lam {lam:.2f} eload {eload:.2e} fixed {fixed.sum()} "
+                      f"contact {F.contact.sum()} fresh {fresh}")
+            if lam == 1.0 and mx < TOL_DP and eload < TOL_LOAD:
+                F = _fields(p, h0, st, grid, lb, fixed)
                 self.n_fft += 1
                 return p, h0, F, it + 1, mx, eload
             stalled = (not fresh) and mx > 0.25 * last_dp   # the frozen Jacobian contracts too slowly
             last_dp = mx
-            if DEBUG:
-                im = int(np.argmax(np.abs(dp)))
-                print(f"  im {im} p {p[im]/ps:.3f} h {F.h[im]:.3e} c {F.contact[im]} fx {fixed[im]} dp {dp[im]/ps:.3f} nbr_h {F.h[im-2:im+3]} pn {p[im-2:im+3]/ps}")
-                print(f"  it {it} mx {mx:.3e} lam {lam:.2f} eload {eload:.2e} fixed {fixed.sum()} contact {F.contact.sum()} fresh {fresh}")
-        raise ConvergenceError(where, mx, f"Newton did not converge in {MAX_NEWTON} iterations; load error {eload:.2e}")
+        raise ConvergenceError(where, mx, f"Newton did not converge in {max_iter} iterations; load error {eload:.2e}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -458,7 +470,7 @@ def _steady_solve(grid: Grid, lb: _Lub, lub: LubricantState, w: float, req: floa
     st = _Step(w, req, u1, u2, np.zeros(grid.n) if rough is None else rough, 0.0, None)
     solver = _Solver(grid, lb, ph, a * a / req)
     # continuation in speed from a thick-film start is not needed here: damped Newton from Hertz
-    p, h0, F, its, res, eload = solver.solve(p, h0, st, where)
+    p, h0, F, its, res, eload = solver.solve(p, h0, st, where, MAX_NEWTON_START, MAX_NEWTON_START - 40)
     return p, h0, F, its, eload, solver
 
 
@@ -597,15 +609,15 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             p0, h00, _ = _initial_guess(grid, W[k], REQ[k], 0.5 * (U1[k] + U2[k]), lub)
             st = _Step(W[k], REQ[k], U1[k], U2[k], np.zeros(grid.n), 0.0, None)
             solver.lu = None
-            p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)")
+            p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)", MAX_NEWTON_START, MAX_NEWTON_START - 40)
             if profiles is not None:
                 for j in range(1, ROUGH_RAMP + 1):
-                    st = _Step(W[k], REQ[k], U1[k], U2[k], rough * (j / ROUGH_RAMP), 1.0 / dt, F.m)
+                    st = _Step(W[k], REQ[k], U1[k], U2[k], rough * (j / ROUGH_RAMP), 1.0 / dt, F.carry)
                     p, h0, F, its, res, eload = solver.solve(p, h0, st, where + f" (roughness ramp {j}/{ROUGH_RAMP})")
         else:
             st = _Step(W[k], REQ[k], U1[k], U2[k], rough, 1.0 / dt, m_prev)
             p, h0, F, its, res, eload = solver.solve(p, h0, st, where)
-        m_prev = F.m
+        m_prev = F.carry
         iters[k] = its
         cm, fs, fr, f1, f2, pw = _forces(p, F, st, U1k[k], U2k[k], grid, lb, face, options.friction_form)
         out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
