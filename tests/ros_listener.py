@@ -1,0 +1,62 @@
+"""A separate subscriber process for the ROS tests.
+
+    python tests/ros_listener.py OUT.json MAX_SECONDS IDLE_SECONDS TOPIC [TOPIC...]
+
+Subscribes (raw CDR, the suite's QoS with deep queues) to the given tribodyn topics, prints
+"ready" once subscribed, and stops MAX_SECONDS after start or IDLE_SECONDS after the last
+message (once one arrived). Writes per topic: count, sha1 of each message's bytes, and for
+SensorBlock its sequence numbers, channel names and sample counts.
+"""
+import hashlib
+import json
+import sys
+import time
+
+from tribodyn.ros_env import apply_loopback_env
+
+apply_loopback_env()
+
+import rclpy  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+
+from tribodyn.ros_nodes._common import TOPICS, init, message_class, Stop  # noqa: E402
+from tribodyn_msgs.msg import SensorBlock  # noqa: E402
+
+
+def main():
+    out, max_s, idle_s, topics = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4:]
+    init([])
+    node = rclpy.create_node("listener", namespace="tribodyn_test")
+    got = {t: {"count": 0, "sha1": [], "sequence": [], "channels": None, "samples": 0} for t in topics}
+    last = [None]
+
+    def cb(topic, data):
+        g = got[topic]
+        g["count"] += 1
+        g["sha1"].append(hashlib.sha1(bytes(data)).hexdigest())
+        if TOPICS[topic][0].endswith("SensorBlock"):
+            m = deserialize_message(bytes(data), SensorBlock)
+            g["sequence"].append(int(m.sequence))
+            g["channels"] = list(m.channel_names)
+            g["samples"] += len(m.samples) // max(1, len(m.channel_names))
+        last[0] = time.monotonic()
+
+    for t in topics:
+        type_name, q = TOPICS[t]
+        qos = QoSProfile(history=q.history, depth=1000, reliability=q.reliability, durability=q.durability)
+        node.create_subscription(message_class(type_name), t, lambda d, t=t: cb(t, d), qos, raw=True)
+    print("ready", flush=True)
+    t_end = time.monotonic() + max_s
+    while time.monotonic() < t_end and not Stop.requested:
+        rclpy.spin_once(node, timeout_sec=0.02)
+        if last[0] is not None and time.monotonic() - last[0] > idle_s:
+            break
+    with open(out, "w") as f:
+        json.dump(got, f)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()
