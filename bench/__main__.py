@@ -1,0 +1,25 @@
+"""Run every bench/bench_*.py module's main() in name order (or only those named on the command line)."""
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import sys
+import time
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    names = sorted(m.name for m in pkgutil.iter_modules([str(Path(__file__).parent)]) if m.name.startswith("bench_"))
+    want = (argv if argv is not None else sys.argv[1:]) or names
+    for name in names:
+        if name not in want and name.removeprefix("bench_") not in want:
+            continue
+        t0 = time.perf_counter()
+        print(f"== {name}", flush=True)
+        importlib.import_module(f"bench.{name}").main()
+        print(f"== {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
