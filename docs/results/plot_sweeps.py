@@ -1,0 +1,48 @@
+"""Plot DTE rms and Fby rms vs mesh frequency for the up and down sweeps (paper Fig. 5 layout).
+
+Usage: .venv/bin/python docs/results/plot_sweeps.py UP.csv DOWN.csv OUT.png [title]"""
+from __future__ import annotations
+
+import csv
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def read(path):
+    rows = list(csv.DictReader(open(path)))
+    col = lambda k: np.array([float(r[k]) if r[k] not in ("True", "False") else float(r[k] == "True") for r in rows])
+    f = col("mesh_frequency_hz")
+    o = np.argsort(f)
+    return {k: col(k)[o] for k in ("mesh_frequency_hz", "dte_rms_m", "fby_rms_n", "contact_loss", "stable")}
+
+
+def main(up, down, out, title="uncoupled, T1 = 340 N m, Table 2 excitation"):
+    u, d = read(up), read(down)
+    fig, ax = plt.subplots(3, 1, figsize=(7.5, 9), sharex=True)
+    for data, style, lab in ((u, "-o", "sweep up"), (d, "--s", "sweep down")):
+        f = data["mesh_frequency_hz"]
+        ax[0].plot(f, data["dte_rms_m"] * 1e6, style, ms=2.5, lw=1, label=lab)
+        ax[1].plot(f, data["fby_rms_n"] * 1e-3, style, ms=2.5, lw=1, label=lab)
+        ax[2].plot(f, data["contact_loss"], style, ms=2.5, lw=1, label=lab)
+        bad = data["stable"] == 0
+        if bad.any():
+            ax[0].plot(f[bad], data["dte_rms_m"][bad] * 1e6, "rx", ms=6, label=f"{lab}: period-1 orbit unstable")
+    ax[0].set_ylabel(r"$(\varepsilon_d)_{rms}$ [$\mu$m]")
+    ax[1].set_ylabel(r"$(F_{by})_{rms}$ [kN] (pinion)")
+    ax[2].set_ylabel("contact-loss fraction")
+    ax[2].set_xlabel(r"mesh frequency $f_m$ [Hz]")
+    ax[0].set_title(title + "\nrms = sqrt(sum_{q=1..10} A_q^2), mean excluded", fontsize=9)
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=130)
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
