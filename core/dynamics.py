@@ -97,7 +97,8 @@ def _region(e, l):
 def _deriv(x, ph, p, c, T2, var, region, dx, dph, pw):
     """State derivative dx of Eq. (11) with coefficients c and the backlash branch `region`
     (1 drive-side contact, 0 apart, -1 back side); if var: dph = A ph + b (T2 column);
-    pw[0..3] = powers: mesh input (-dV/dt explicit), external torques, friction forcing, dissipation."""
+    pw[0..3] = powers: mesh input (the explicit time derivative dV/dt|_q of the mesh potential
+    V = km(t) delta^2 / 2, i.e. km' delta^2 / 2 - Wm eps_s'), external torques, friction forcing, dissipation."""
     r1 = p[0]; r2 = p[1]
     km = c[0]; eps = c[1]
     sc = c[4]; sr1 = c[5]; sr2 = c[6]
@@ -510,6 +511,7 @@ def _floquet_max(phi: np.ndarray, g) -> float:
 
 def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, initial_state=None, *,
                    steps_per_mode_period: int = 128, min_steps: int = 512, max_iterations: int = 40,
+                   first_attempt_iterations: int = 20,
                    max_transient_periods: int = 2000, friction_x_sign: float = 1.0,
                    raise_on_failure: bool = False) -> DynamicsResult:
     """Periodic steady state of Eq. (11) at cfg.operating (see the module doc for the method).
@@ -591,7 +593,7 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
     total_it = 0
     transient = 0
     attractor = 1
-    x0n, T2n, ok, it, res, phi = newton(x0, T2, max_iterations)
+    x0n, T2n, ok, it, res, phi = newton(x0, T2, first_attempt_iterations)
     total_it += it
     fl = _floquet_max(phi, geom) if ok else math.inf
     if not ok or fl > 1.0 + 1e-9:
