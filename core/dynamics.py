@@ -476,6 +476,8 @@ class DynamicsResult:
     attractor_period: int = 1       # 1: the orbit is the attractor; m > 1: the time integration settled on a
                                     # period-m (subharmonic) response and the period-1 orbit reported is unstable;
                                     # 0: no periodic attractor found within the transient budget
+    attractor_rms: dict | None = None  # period-m attractor (m > 1): rms over m periods (all harmonics of fm/m up to
+                                       # Q fm, and mesh harmonics only), its contact loss; None otherwise
     method: str = "shooting-newton-rk4"
 
     def summary(self) -> dict:
@@ -489,6 +491,7 @@ class DynamicsResult:
             "back_contact": float(self.back_contact), "stable": bool(self.stable),
             "floquet_multiplier_max": float(self.floquet_multiplier_max),
             "attractor_period": int(self.attractor_period),
+            **({f"attractor_{k}": v for k, v in self.attractor_rms.items() if k != "period"} if self.attractor_rms else {}),
             "mesh_frequency_hz": float(self.mesh_frequency_hz), "coupled": False,
         }
 
@@ -593,6 +596,7 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
     total_it = 0
     transient = 0
     attractor = 1
+    attractor_rms = None
     x0n, T2n, ok, it, res, phi = newton(x0, T2, first_attempt_iterations)
     total_it += it
     fl = _floquet_max(phi, geom) if ok else math.inf
@@ -619,6 +623,8 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
                 if found:
                     attractor = found
                     break
+        if attractor > 1:
+            attractor_rms = _attractor_rms(cfg, geom, xt, T2, p, tab, harm, h, nsteps, nsub, attractor)
         x0n, T2n, ok, it, res, phi = newton(xt, T2, max_iterations)
         total_it += it
         fl = _floquet_max(phi, geom) if ok else math.inf
@@ -627,11 +633,39 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
     # final pass: samples, energy and contact counts of the periodic orbit
     _period(x0n, T2n, p, tab, harm, h, nsteps, nsub, False, samples, np.zeros((12, 13)), energy, counts)
     return _assemble(cfg, geom, exc, lubrication, samples.copy(), x0n, T2n, ok, total_it, res, fl,
-                     nsteps, transient, energy.copy(), counts.copy(), friction_x_sign, attractor)
+                     nsteps, transient, energy.copy(), counts.copy(), friction_x_sign, attractor,
+                     attractor_rms)
+
+
+def _attractor_rms(cfg, geom, x, T2, p, tab, harm, h, nsteps, nsub, m):
+    """rms of a period-m attractor over m mesh periods: all harmonics of fm/m up to Q fm (subharmonics
+    included) and the mesh harmonics alone; contact-loss fraction on the attractor."""
+    n = cfg.dynamics.positions_per_cycle
+    Q = cfg.dynamics.harmonics
+    s = cfg.supports
+    st = np.zeros((m * n, 12))
+    smp = np.zeros((n, 12))
+    en = np.zeros(4)
+    tm = np.zeros(2)
+    apart = 0.0
+    for k in range(m):
+        x = _period(x, T2, p, tab, harm, h, nsteps, nsub, False, smp, np.zeros((12, 13)), en, tm)
+        st[k * n:(k + 1) * n] = smp
+        apart += tm[0]
+    sig = {"dte_rms_m": geom.rb1_m * st[:, 0] + st[:, 1] - geom.rb2_m * st[:, 3] - st[:, 4],
+           "fby_rms_n": s.ky1_n_per_m * st[:, 1] + s.cy1_ns_per_m * st[:, 7],
+           "fbx_rms_n": s.kx1_n_per_m * st[:, 2] + s.cx1_ns_per_m * st[:, 8]}
+    out = {"period": int(m), "contact_loss": float(apart * cfg.operating.mesh_frequency_hz / m)}
+    for k, v in sig.items():
+        X = np.fft.rfft(v) / v.size
+        a = 2.0 * np.abs(X[1:Q * m + 1])
+        out[k] = float(np.sqrt((a ** 2).sum()))
+        out["mesh_harmonics_" + k] = float(np.sqrt((a[m - 1::m] ** 2).sum()))
+    return out
 
 
 def _assemble(cfg, geom, exc, lubrication, st, x0, T2, ok, iters, res, fl, nsteps, transient, energy, counts, xsign,
-              attractor):
+              attractor, attractor_rms=None):
     n = cfg.dynamics.positions_per_cycle
     Q = cfg.dynamics.harmonics
     fm = cfg.operating.mesh_frequency_hz
@@ -676,7 +710,8 @@ def _assemble(cfg, geom, exc, lubrication, st, x0, T2, ok, iters, res, fl, nstep
         energy_j={"mesh_input": float(energy[0]), "torque": float(energy[1]), "friction": float(energy[2]),
                   "dissipated": float(energy[3])},
         cm_max_ns_per_m=cmax, friction_x_sign=float(xsign),
-        attractor_period=int(1 if (ok and fl < 1.0) else attractor))
+        attractor_period=int(1 if (ok and fl < 1.0) else attractor),
+        attractor_rms=attractor_rms if not (ok and fl < 1.0) else None)
 
 
 def pair_kinematics(cfg: Config, result: DynamicsResult) -> PairKinematics:

@@ -219,6 +219,21 @@ def test_contact_loss_detected_at_the_first_resonance():
     assert np.all(res.mesh_force_n[apart] == 0.0) and np.all(res.tooth_force_n[:, apart] == 0.0)
 
 
+def test_unstable_orbit_flagged_and_subharmonic_attractor_found():
+    """Down the 3000 Hz separated branch the period-1 orbit loses stability near 2910 Hz (Floquet
+    multiplier > 1); the solver reports it as unstable and characterises the period-2 attractor it
+    reaches by time integration (x(2T) = x(0) to 1e-7 of the scales)."""
+    top = solve_periodic(cfg_at(2950.0))
+    assert top.stable and top.contact_loss > 0.2           # on the separated branch
+    res = solve_periodic(cfg_at(2910.0), initial_state=top)
+    assert res.converged and not res.stable and res.floquet_multiplier_max > 1.0
+    assert res.attractor_period == 2
+    a = res.attractor_rms
+    assert a["period"] == 2 and a["contact_loss"] > 0.1
+    assert a["dte_rms_m"] > a["mesh_harmonics_dte_rms_m"] > 0      # subharmonic content present
+    assert "attractor_dte_rms_m" in res.summary()
+
+
 def _synthetic_lubrication(cfg) -> PairLubrication:
     g = mesh_geometry(cfg.gear)
     s = np.arange(0.0, g.contact_ratio, 1.0 / cfg.dynamics.positions_per_cycle)

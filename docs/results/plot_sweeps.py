@@ -15,10 +15,15 @@ import numpy as np  # noqa: E402
 
 def read(path):
     rows = list(csv.DictReader(open(path)))
-    col = lambda k: np.array([float(r[k]) if r[k] not in ("True", "False") else float(r[k] == "True") for r in rows])
+
+    def val(v):
+        return float(v == "True") if v in ("True", "False") else (float(v) if v not in ("", None) else np.nan)
+
+    col = lambda k: np.array([val(r.get(k, "")) for r in rows])
     f = col("mesh_frequency_hz")
     o = np.argsort(f)
-    return {k: col(k)[o] for k in ("mesh_frequency_hz", "dte_rms_m", "fby_rms_n", "contact_loss", "stable")}
+    return {k: col(k)[o] for k in ("mesh_frequency_hz", "dte_rms_m", "fby_rms_n", "contact_loss", "stable",
+                                   "attractor_dte_rms_m", "attractor_fby_rms_n", "attractor_period")}
 
 
 def main(up, down, out, title="uncoupled, T1 = 340 N m, Table 2 excitation"):
@@ -31,7 +36,12 @@ def main(up, down, out, title="uncoupled, T1 = 340 N m, Table 2 excitation"):
         ax[2].plot(f, data["contact_loss"], style, ms=2.5, lw=1, label=lab)
         bad = data["stable"] == 0
         if bad.any():
-            ax[0].plot(f[bad], data["dte_rms_m"][bad] * 1e6, "rx", ms=6, label=f"{lab}: period-1 orbit unstable")
+            ax[0].plot(f[bad], data["dte_rms_m"][bad] * 1e6, "rx", ms=6, label=f"{lab}: unstable period-1 orbit")
+            sub = bad & np.isfinite(data["attractor_dte_rms_m"])
+            if sub.any():
+                ax[0].plot(f[sub], data["attractor_dte_rms_m"][sub] * 1e6, "k^", ms=5,
+                           label=f"{lab}: period-{int(np.nanmax(data['attractor_period'][sub]))} attractor (all harmonics of fm/m)")
+                ax[1].plot(f[sub], data["attractor_fby_rms_n"][sub] * 1e-3, "k^", ms=5, label=f"{lab}: subharmonic attractor")
     ax[0].set_ylabel(r"$(\varepsilon_d)_{rms}$ [$\mu$m]")
     ax[1].set_ylabel(r"$(F_{by})_{rms}$ [kN] (pinion)")
     ax[2].set_ylabel("contact-loss fraction")
