@@ -149,9 +149,15 @@ class Diagnostics:
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(arr)
-        log = {"ok": self.node.get_logger().info, "warn": self.node.get_logger().warning,
-               "error": self.node.get_logger().error, "stale": self.node.get_logger().warning}[level]
-        log(f"{message} {values if values else ''}".rstrip())
+        text = f"{message} {values if values else ''}".rstrip()
+        logger = self.node.get_logger()
+        # one call site per severity: rclpy refuses a severity change at the same call site
+        if level == "ok":
+            logger.info(text)
+        elif level == "error":
+            logger.error(text)
+        else:
+            logger.warning(text)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -83,13 +83,16 @@ class DynamicsNode(Node):
             config_file=declare(self, "config_file", "", "TOML configuration file ('' = the paper's example)"),
             overrides=declare(self, "overrides", [""], "configuration overrides SECTION.KEY=VALUE (JSON values)"),
             coupled=declare(self, "coupled", True, "false: dynamics alone (Fs = Fr = cm = 0)"),
-            reply_timeout_s=declare(self, "reply_timeout_s", 30.0, "re-request when no reply within this time [s] "
-                                    "(at least 3x the last EHL solve time)", 0.1, 3600.0),
+            reply_timeout_s=declare(self, "reply_timeout_s", 30.0, "re-request when neither a reply nor an EHL "
+                                    "heartbeat came within this time [s] (at least 3x the last EHL solve time)",
+                                    0.1, 3600.0),
             max_attempts=declare(self, "max_attempts", 20, "requests per iteration before the run fails", 1, 1000),
             wait_for_subscribers=declare(self, "wait_for_subscribers", 1, "subscribers of engagement_request "
                                          "(EHL node, recorder, ...) to wait for before the first request", 0, 100),
             wait_timeout_s=declare(self, "wait_timeout_s", 30.0, "longest wait for those subscribers [s]", 0.0, 3600.0),
             exit_after_run=declare(self, "exit_after_run", False, "exit once the solution is published"),
+            repeat=declare(self, "repeat", 1, "runs of the same operating point, each with its own run_id "
+                           "(benchmarks: the later runs are warm)", 1, 1000),
         )
         for name, lo, hi, desc in (("mesh_frequency_hz", 1.0, 1e5, "mesh frequency fm [Hz]"),
                                    ("rq_um", 0.0, 5.0, "rms roughness Rq of both surfaces [um]; 0 = smooth"),
@@ -111,8 +114,10 @@ class DynamicsNode(Node):
         self.pending: tuple | None = None      # (run_id, iteration, request positions)
         self.accepted: set = set()             # (run_id, iteration) with an accepted reply
         self.reply: EngagementReply | None = None
+        self.progress_at = 0.0                 # last STATUS_IN_PROGRESS heartbeat of the pending request
         self.last_solve_s = 0.0
         self.started = False
+        self.runs = 0
         self.done = False
         self.exit_code = 0
         self.result = None
@@ -151,6 +156,10 @@ class DynamicsNode(Node):
         return ""
 
     def on_reply(self, msg: EngagementReply):
+        if msg.status == EngagementReply.STATUS_IN_PROGRESS:
+            if self.pending is not None and (msg.run_id, msg.iteration) == self.pending[:2]:
+                self.progress_at = time.monotonic()
+            return
         why = self._check(msg)
         if why:
             self.diag.report("warn", f"rejected {why}", run_id=msg.run_id, iteration=msg.iteration,
@@ -169,13 +178,15 @@ class DynamicsNode(Node):
             setattr(msg, name, farray(getattr(kin, name)))
         self.pending = (self.run_id, k, np.asarray(kin.engagement_position, float).copy())
         self.reply = None
+        self.progress_at = 0.0
         timeout = max(self.p.reply_timeout_s, 3.0 * self.last_solve_s)
         for attempt in range(self.p.max_attempts):
             msg.attempt = attempt
             msg.header.stamp = self.get_clock().now().to_msg()
             self.req_pub.publish(msg)
             deadline = time.monotonic() + timeout
-            while self.reply is None and time.monotonic() < deadline and not Stop.requested:
+            while self.reply is None and not Stop.requested and \
+                    time.monotonic() < max(deadline, self.progress_at + timeout):
                 rclpy.spin_once(self, timeout_sec=0.02)
             if self.reply is not None:
                 return self.reply
@@ -195,9 +206,10 @@ class DynamicsNode(Node):
 
     # -- the run --------------------------------------------------------------------------------
     def step(self):
-        if self.started:
+        if self.started or self.done:
             return
         self.started = True
+        self.runs += 1
         self.run_id = uuid.uuid4().hex[:12]
         C = self.coupling
         cfg = self.cfg
@@ -259,6 +271,9 @@ class DynamicsNode(Node):
                          fby_rms_n=repr(msg.fby_rms_n), fbx_rms_n=repr(msg.fbx_rms_n), solve_wall_s=f"{wall:.3f}")
         if not msg.converged:
             self.exit_code = 3
+        if self.runs < self.p.repeat:
+            self.started = False
+            return
         if self.p.exit_after_run:
             # give late reliable subscribers a moment to take the latched sample
             t_end = time.monotonic() + 0.5

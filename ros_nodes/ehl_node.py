@@ -80,6 +80,8 @@ class EhlNode(Node):
         self.snapshots = declare(self, "snapshots", 5, "pressure/film snapshots published per engagement (0: none)",
                                  0, 100)
         self.cache_size = declare(self, "reply_cache", 4, "replies kept for re-requests", 1, 1000)
+        self.heartbeat_s = declare(self, "heartbeat_period_s", 2.0, "STATUS_IN_PROGRESS replies while solving, "
+                                   "at most one per period [s] (0: none)", 0.0, 3600.0)
         self.coupling = coupling_module()
         self.diag = Diagnostics(self)
         self.pub = self.create_publisher(EngagementReply, "engagement_reply", EXCHANGE_QOS)
@@ -136,8 +138,19 @@ class EhlNode(Node):
         reply = EngagementReply(run_id=msg.run_id, iteration=msg.iteration, attempt=msg.attempt,
                                 config_digest=msg.config_digest)
         t0 = time.perf_counter()
+        beat = {"t": time.monotonic()}
+
+        def progress(step, n_steps):
+            # a heartbeat while solving: the dynamics node extends its reply deadline
+            if self.heartbeat_s > 0 and time.monotonic() - beat["t"] >= self.heartbeat_s:
+                beat["t"] = time.monotonic()
+                hb = EngagementReply(run_id=msg.run_id, iteration=msg.iteration, attempt=msg.attempt,
+                                     config_digest=msg.config_digest, status=EngagementReply.STATUS_IN_PROGRESS,
+                                     progress=float(step) / max(1, n_steps))
+                hb.header.stamp = self.get_clock().now().to_msg()
+                self.pub.publish(hb)
         try:
-            eng, lub = self.coupling.ehl_step(cfg, kin, snapshots=self.snapshots)
+            eng, lub = self.coupling.ehl_step(cfg, kin, snapshots=self.snapshots, progress=progress)
             fill_reply(reply, eng, lub, time.perf_counter() - t0)
             reply.status = EngagementReply.STATUS_OK
         except Exception as exc:  # the solver's failure goes back to the run owner, in one line

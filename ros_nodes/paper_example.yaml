@@ -22,6 +22,7 @@
   ros__parameters:
     snapshots: 5
     reply_cache: 4
+    heartbeat_period_s: 2.0
 
 /tribodyn/sensor_publisher:
   ros__parameters:

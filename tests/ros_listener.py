@@ -21,14 +21,15 @@ from rclpy.qos import QoSProfile  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
 from tribodyn.ros_nodes._common import TOPICS, init, message_class, Stop  # noqa: E402
-from tribodyn_msgs.msg import SensorBlock  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from tribodyn_msgs.msg import SensorBlock, SolutionSummary  # noqa: E402
 
 
 def main():
     out, max_s, idle_s, topics = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4:]
     init([])
     node = rclpy.create_node("listener", namespace="tribodyn_test")
-    got = {t: {"count": 0, "sha1": [], "sequence": [], "channels": None, "samples": 0} for t in topics}
+    got = {t: {"count": 0, "sha1": [], "sequence": [], "channels": None, "samples": 0, "text": []} for t in topics}
     last = [None]
 
     def cb(topic, data):
@@ -40,6 +41,12 @@ def main():
             g["sequence"].append(int(m.sequence))
             g["channels"] = list(m.channel_names)
             g["samples"] += len(m.samples) // max(1, len(m.channel_names))
+        elif topic == "/diagnostics":
+            m = deserialize_message(bytes(data), DiagnosticArray)
+            g["text"] += [f"{st.name}: {st.message}" for st in m.status]
+        elif TOPICS[topic][0].endswith("SolutionSummary"):
+            m = deserialize_message(bytes(data), SolutionSummary)
+            g["text"].append(m.summary_json)
         last[0] = time.monotonic()
 
     for t in topics:

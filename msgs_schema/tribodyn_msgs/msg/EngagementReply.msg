@@ -5,6 +5,7 @@
 
 uint8 STATUS_OK = 0
 uint8 STATUS_ERROR = 1          # the EHL step failed: see error; the dynamics node stops the run
+uint8 STATUS_IN_PROGRESS = 2    # heartbeat while solving (no arrays): the request arrived, wait on
 
 std_msgs/Header header
 string run_id                    # echoes the request
@@ -12,7 +13,8 @@ uint32 iteration                 # echoes the request
 uint32 attempt                   # echoes the request
 string config_digest             # echoes the request
 uint8 status
-string error                     # one line when status != STATUS_OK
+string error                     # one line when status == STATUS_ERROR
+float32 progress                 # fraction of the EHL time steps done (STATUS_IN_PROGRESS)
 float64[] engagement_position    # s [mesh periods from SAP], the request's positions
 float64[] mesh_damping_ns_per_m  # cm (Eq. 10c) [N s/m]
 float64[] sliding_friction_n     # Fs (Eq. 10d) [N]

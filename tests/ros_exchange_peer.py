@@ -1,0 +1,106 @@
+"""A misbehaving peer for the exchange-robustness tests (run as a script).
+
+    python tests/ros_exchange_peer.py bad_ehl SECONDS
+        plays the EHL node: to every first request it answers with a malformed reply and a stale
+        one but no valid reply (so the dynamics node must time out and re-request); a re-request
+        gets the real EHL result, published twice (the second is a duplicate).
+    python tests/ros_exchange_peer.py bad_dynamics SECONDS
+        plays the dynamics node against the real EHL node: a request with a wrong config digest,
+        a valid one (iteration 2), a duplicate of it, a stale one (iteration 1), and a re-request
+        (attempt 1) that must be answered from the cache. Prints the replies as JSON lines.
+"""
+import json
+import sys
+import time
+
+from tribodyn.ros_env import apply_loopback_env
+
+apply_loopback_env()
+
+import rclpy  # noqa: E402
+
+from tribodyn.core.coupling import dynamics_step, ehl_step  # noqa: E402
+from tribodyn.ros_nodes._common import EXCHANGE_QOS, Stop, farray, init  # noqa: E402
+from tribodyn.ros_nodes.dynamics_node import config_from_parameters  # noqa: E402
+from tribodyn.ros_nodes.ehl_node import KIN_ARRAYS, digest, fill_reply, kinematics_from_request  # noqa: E402
+from tribodyn.core.config import config_from_dict  # noqa: E402
+from tribodyn_msgs.msg import EngagementReply, EngagementRequest  # noqa: E402
+
+SMALL = ["dynamics.positions_per_cycle=64", "ehl.grid_points=128"]
+
+
+def bad_ehl(node, seconds):
+    pub = node.create_publisher(EngagementReply, "engagement_reply", EXCHANGE_QOS)
+
+    def on_req(msg):
+        base = dict(run_id=msg.run_id, iteration=msg.iteration, attempt=msg.attempt, config_digest=msg.config_digest)
+        if msg.attempt == 0:
+            pub.publish(EngagementReply(**base, engagement_position=farray([0.0, 1.0]),
+                                        mesh_damping_ns_per_m=farray([0.0, 0.0])))           # malformed
+            stale = dict(base, iteration=msg.iteration + 7)
+            pub.publish(EngagementReply(**stale))                                            # stale
+            pub.publish(EngagementReply(**dict(base, run_id="another-run")))                 # other run
+            return
+        cfg = config_from_dict(json.loads(msg.config_json))
+        kin = kinematics_from_request(msg)
+        eng, lub = ehl_step(cfg, kin)
+        rep = fill_reply(EngagementReply(**base), eng, lub, 0.0)
+        pub.publish(rep)
+        pub.publish(rep)                                                                     # duplicate
+
+    node.create_subscription(EngagementRequest, "engagement_request", on_req, EXCHANGE_QOS)
+    print("ready", flush=True)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and not Stop.requested:
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
+def bad_dynamics(node, seconds):
+    pub = node.create_publisher(EngagementRequest, "engagement_request", EXCHANGE_QOS)
+    replies = []
+    node.create_subscription(EngagementReply, "engagement_reply",
+                             lambda m: replies.append(m) if m.status != EngagementReply.STATUS_IN_PROGRESS else None,
+                             EXCHANGE_QOS)
+    cfg = config_from_parameters("", SMALL, None, None, None, None)
+    _, kin = dynamics_step(cfg, None)
+    cj = cfg.to_json()
+
+    def req(iteration, attempt, dig=None):
+        m = EngagementRequest(run_id="peer", iteration=iteration, attempt=attempt, config_json=cj,
+                              config_digest=dig or digest(cj), mesh_frequency_hz=kin.mesh_frequency_hz,
+                              face_width_m=kin.face_width_m, engagement_position=farray(kin.engagement_position))
+        for k in KIN_ARRAYS:
+            setattr(m, k, farray(getattr(kin, k)))
+        return m
+
+    end = time.monotonic() + 20
+    while pub.get_subscription_count() < 1 and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(2.0)          # the EHL node's /diagnostics publisher meets the test's listener
+
+    def send_and_wait(m, wait):
+        pub.publish(m)
+        end = time.monotonic() + wait
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+
+    send_and_wait(req(2, 0, dig="0" * 64), 1.0)     # malformed: digest mismatch -> no reply
+    pub.publish(req(2, 0))                          # valid -> solved and answered
+    end = time.monotonic() + seconds
+    while not replies and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    send_and_wait(req(2, 0), 1.0)                   # duplicate -> no reply
+    send_and_wait(req(1, 0), 1.0)                   # stale -> no reply
+    send_and_wait(req(2, 1), 2.0)                   # re-request -> cached reply
+    for r in replies:
+        print(json.dumps({"iteration": r.iteration, "attempt": r.attempt, "status": int(r.status),
+                          "n": len(r.mesh_damping_ns_per_m), "cm": list(r.mesh_damping_ns_per_m)[:5]}), flush=True)
+
+
+if __name__ == "__main__":
+    mode, seconds = sys.argv[1], float(sys.argv[2])
+    init([])
+    node = rclpy.create_node("peer", namespace="tribodyn")
+    (bad_ehl if mode == "bad_ehl" else bad_dynamics)(node, seconds)
+    node.destroy_node()
+    rclpy.shutdown()

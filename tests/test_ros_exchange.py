@@ -1,0 +1,127 @@
+"""The dynamics <-> EHL exchange is robust: stale, duplicate and malformed messages are rejected
+with a /diagnostics status, a missing reply is re-requested, a crashed EHL node is restarted by
+the supervisor and the run still converges to the in-process result."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from ros_support import PY, ROOT, require_netns, ros_env, run, start
+
+pytestmark = pytest.mark.ros
+
+SMALL = ["dynamics.positions_per_cycle=64", "ehl.grid_points=128"]
+PEER = str(ROOT / "tests" / "ros_exchange_peer.py")
+LISTENER = str(ROOT / "tests" / "ros_listener.py")
+DYN = [PY, "-m", "tribodyn.ros_nodes.dynamics_node", "--ros-args"]
+EHL = [PY, "-m", "tribodyn.ros_nodes.ehl_node", "--ros-args"]
+
+
+def _overrides():
+    return ["-p", "overrides:=[" + ",".join(SMALL) + "]"]
+
+
+def _reference():
+    from tribodyn.core.config import load_config
+    from tribodyn.core.coupling import solve_coupled
+    return solve_coupled(load_config(None, {k: int(v) for k, v in (s.split("=") for s in SMALL)})).summary()
+
+
+def _listen(env, out, topics, max_s=300, idle_s=300.0):
+    p = start([PY, LISTENER, str(out), str(max_s), str(idle_s), *topics], env)
+    assert p.stdout.readline().strip() == "ready"
+    return p
+
+
+def _stop(p, after_s=1.0):
+    """Let the last messages arrive, then stop a listener (it writes its file on SIGINT)."""
+    time.sleep(after_s)
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=60)
+
+
+def test_dynamics_node_rejects_bad_replies_and_re_requests(tmp_path):
+    require_netns()
+    env = ros_env(tmp_path)
+    out = tmp_path / "diag.json"
+    lst = _listen(env, out, ["/diagnostics", "/tribodyn/solution"])
+    peer = start([PY, PEER, "bad_ehl", "200"], env)
+    try:
+        assert peer.stdout.readline().strip() == "ready"
+        p = run([*DYN, "-p", "exit_after_run:=true", "-p", "reply_timeout_s:=1.5", *_overrides()], env,
+                timeout=240, check=False)
+        assert p.returncode == 0, p.stdout + p.stderr
+    finally:
+        peer.send_signal(signal.SIGINT)
+        peer.communicate(timeout=30)
+        _stop(lst)
+    got = json.loads(out.read_text())
+    text = "\n".join(got["/diagnostics"]["text"])
+    for expected in ("/tribodyn/dynamics: rejected malformed reply", "/tribodyn/dynamics: rejected stale reply (iteration",
+                     "/tribodyn/dynamics: rejected stale reply (another run)", "/tribodyn/dynamics: rejected duplicate reply",
+                     "/tribodyn/dynamics: no reply within 1.5 s: re-requesting"):
+        assert expected in text, f"missing diagnostic {expected!r} in:\n{text}"
+    sol = json.loads(got["/tribodyn/solution"]["text"][-1])
+    ref = _reference()
+    assert sol["converged"] and sol["iterations"] == ref["iterations"]
+    np.testing.assert_allclose(sol["residual_history"], ref["residual_history"], rtol=1e-9)
+    np.testing.assert_allclose(sol["dte_rms_m"], ref["dte_rms_m"], rtol=1e-12)
+
+
+def test_ehl_node_rejects_bad_requests_and_answers_re_requests_from_cache(tmp_path):
+    require_netns()
+    env = ros_env(tmp_path)
+    out = tmp_path / "diag.json"
+    lst = _listen(env, out, ["/diagnostics"])
+    ehl = start([*EHL], env)
+    try:
+        p = run([PY, PEER, "bad_dynamics", "120"], env, timeout=200)
+    finally:
+        ehl.send_signal(signal.SIGINT)
+        ehl.communicate(timeout=30)
+        _stop(lst)
+    replies = [json.loads(ln) for ln in p.stdout.splitlines() if ln.startswith("{")]
+    assert [(r["iteration"], r["attempt"], r["status"]) for r in replies] == [(2, 0, 0), (2, 1, 0)], replies
+    assert replies[0]["cm"] == replies[1]["cm"] and replies[0]["n"] > 1
+    text = "\n".join(json.loads(out.read_text())["/diagnostics"]["text"])
+    for expected in ("/tribodyn/ehl: rejected malformed request: config_digest", "/tribodyn/ehl: rejected duplicate request",
+                     "/tribodyn/ehl: rejected stale request", "/tribodyn/ehl: re-request answered from cache"):
+        assert expected in text, f"missing diagnostic {expected!r} in:\n{text}"
+
+
+def test_supervisor_restarts_a_killed_ehl_node_and_the_run_converges(tmp_path):
+    require_netns()
+    from tribodyn.ros_nodes.supervisor import NodeSpec, Supervisor
+    env = ros_env(tmp_path)
+    specs = [NodeSpec("ehl", "tribodyn.ros_nodes.ehl_node", []),
+             NodeSpec("dynamics", "tribodyn.ros_nodes.dynamics_node",
+                      ["-p", "exit_after_run:=true", "-p", "reply_timeout_s:=2.0", *_overrides()], restart=False)]
+    sup = Supervisor(specs, env=env, log_dir=tmp_path / "logs", echo=lambda m: None)
+    logs = tmp_path / "logs"
+    sup.start()
+    try:
+        end = time.monotonic() + 120
+        while "run started" not in (logs / "dynamics.log").read_text(errors="replace"):
+            assert time.monotonic() < end, (logs / "dynamics.log").read_text()
+            sup.poll()
+            time.sleep(0.02)
+        os.kill(sup.pid("ehl"), signal.SIGKILL)
+        end = time.monotonic() + 240
+        while sup.alive("dynamics") or sup.children["dynamics"].exited is None:
+            assert time.monotonic() < end, "dynamics did not finish"
+            sup.poll()
+            time.sleep(0.1)
+    finally:
+        codes = sup.stop(grace_s=10)
+    dyn_log = (logs / "dynamics.log").read_text(errors="replace")
+    assert sup.children["ehl"].restarts == 1, (logs / "ehl.log").read_text()
+    assert sup.children["dynamics"].exited == 0, dyn_log
+    assert "solution published" in dyn_log and "'converged': True" in dyn_log, dyn_log
+    ref = _reference()
+    assert f"'dte_rms_m': '{ref['dte_rms_m']!r}'" in dyn_log, dyn_log
+    assert codes["ehl"] == 0
