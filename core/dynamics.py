@@ -26,20 +26,23 @@ rigid-body rotation (th1, th2) ~ (r2, r1) is gauged by th1(0) = 0.
 Periodic steady state: shooting with Newton on the periodicity condition x(T) - x(0) = 0 (12
 equations, unknowns x(0) without th1(0) and T2). One period is integrated by a numba-compiled
 fixed-step classical RK4 (`_period`) together with the variational equations (monodromy matrix
-and dT2 sensitivity). The RHS is continuous (delta is piecewise linear), so no saltation matrix is
-needed. Steps per period: n_positions * n_sub with at least `steps_per_mode_period` (128) steps
+and dT2 sensitivity). The switching points of Eq. (2) (e = +-l) are located inside a step (cubic
+Hermite interpolant of e, bisection) and the step is split there, so every sub-step has a smooth
+right-hand side and RK4 keeps its order through tooth separation; the RHS is continuous (delta is
+piecewise linear), so no saltation matrix is needed. The contact-loss fractions come from the
+located switching times. Steps per period: n_positions * n_sub with at least `steps_per_mode_period` (128) steps
 per period of the highest natural frequency and >= 512. Convergence: the scaled periodicity
 residual max_i |x_i(T) - x_i(0)| / scale_i < cfg.dynamics.tolerance (1e-10; scales: static mesh
 deflection for displacements, times 2 pi fm for velocities). Discretisation error of the rms
-values: measured by step halving (tests/test_dynamics.py) below 1e-7 relative in contact and
-below 1e-6 with tooth separation. If Newton fails (or converges to an unstable orbit: Floquet
+values, measured by step halving (tests/test_dynamics.py, tolerance 1e-6): 2e-9 relative in
+contact, 1.4e-7 with tooth separation; the power balance over a cycle closes to 3e-8. If Newton fails (or converges to an unstable orbit: Floquet
 multiplier > 1), the solver integrates forward in time until the transient has decayed and
 restarts Newton from there, as a physical sweep would jump.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -52,7 +55,6 @@ from .geometry import mesh_geometry
 from .harmonics import harmonic_amplitudes, harmonic_phases
 
 NTAB = 14   # rows of the coefficient table (see _tables)
-NPAR = 22
 
 
 # ----------------------------------------------------------------------------- numba kernel
@@ -504,7 +506,7 @@ def _scales(cfg: Config, exc: MeshExcitationSeries) -> np.ndarray:
     return np.concatenate([pos, pos * wm])
 
 
-def _floquet_max(phi: np.ndarray, g) -> float:
+def _floquet_max(phi: np.ndarray) -> float:
     mu = np.linalg.eigvals(phi[:, :12])
     # the rigid rotation position gives mu = 1 exactly: drop the multiplier nearest to 1
     k = int(np.argmin(np.abs(mu - 1.0)))
@@ -599,7 +601,7 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
     attractor_rms = None
     x0n, T2n, ok, it, res, phi = newton(x0, T2, first_attempt_iterations)
     total_it += it
-    fl = _floquet_max(phi, geom) if ok else math.inf
+    fl = _floquet_max(phi) if ok else math.inf
     if not ok or fl > 1.0 + 1e-9:
         attractor = 0
         # integrate forward (physical transient) from the start guess, then Newton again
@@ -627,7 +629,7 @@ def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, init
             attractor_rms = _attractor_rms(cfg, geom, xt, T2, p, tab, harm, h, nsteps, nsub, attractor)
         x0n, T2n, ok, it, res, phi = newton(xt, T2, max_iterations)
         total_it += it
-        fl = _floquet_max(phi, geom) if ok else math.inf
+        fl = _floquet_max(phi) if ok else math.inf
     if not ok and raise_on_failure:
         raise ConvergenceError(f"periodic steady state at fm = {fm:g} Hz", res, f"{total_it} Newton iterations")
     # final pass: samples, energy and contact counts of the periodic orbit
