@@ -216,6 +216,16 @@ def test_replay_delivers_the_reference_recording(tmp_path):
         assert got[t]["sha1"] == want[t], f"{t}: got {got[t]['count']} of {len(want[t])} messages (or other bytes)"
 
 
+def test_reference_recording_matches_the_current_interfaces():
+    """Regenerate recordings/reference (its README) when tribodyn_msgs changes."""
+    from mcap.reader import make_reader
+    from tribodyn.ros_nodes.msgdefs import full_definition
+    with open(REFERENCE, "rb") as f:
+        summary = make_reader(f).get_summary()
+    for sch in summary.schemas.values():
+        assert sch.data.decode() == full_definition(sch.name), f"{sch.name} changed since the reference recording"
+
+
 def test_up_rejects_bad_input_in_one_line(tmp_path):
     env = ros_env(tmp_path)
     for args, opt in ((["--duration", "-1"], "--duration"), (["--mesh-frequency", "nan"], "--mesh-frequency"),

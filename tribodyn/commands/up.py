@@ -107,6 +107,8 @@ def run(args):
                 state["complete"] = {kv.key: kv.value for kv in st.values}
             elif st.name.endswith("/dynamics") and st.message.startswith("run failed"):
                 state["failed"] = st.message
+            elif st.name.endswith("/dynamics") and st.message.startswith("iteration "):
+                say(f"  {st.message}")           # Eq. 12 residual after each EHL feedback
 
     node.create_subscription(SolutionSummary, "solution", on_solution, rc.LATCHED_QOS)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, rc.DIAG_QOS)
@@ -130,6 +132,9 @@ def run(args):
                 rclpy.spin_once(node, timeout_sec=0.05)
 
         wait(lambda: state["solution"] is not None, args.timeout, "converged solution")
+        end = time.monotonic() + 0.2          # the last iteration's diagnostics, printed first
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
         sol = state["solution"]
         say(f"{'converged' if sol.converged else 'NOT converged'} over ROS in {sol.iterations} iterations "
             f"({sol.solve_wall_s:.2f} s): DTE rms {sol.dte_rms_m:.4g} m, Fby rms {sol.fby_rms_n:.4g} N, "
