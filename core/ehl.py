@@ -68,7 +68,8 @@ NO_CONTACT_LOAD_FRACTION = 1e-3  # W_T below this fraction of the engagement's p
 SMOOTH_STEPS = 256               # time steps of a smooth engagement (rule above)
 TOL_DP = 1e-7                    # Newton: max |dp| / p_H
 TOL_LOAD = 1e-7                  # Newton: |dx sum p - w| / w
-MAX_NEWTON = 60
+MAX_NEWTON = 100
+MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
 MAX_NEWTON_START = 400           # the steady start moves the cavitation boundary about a node an iteration
 DEBUG = False
@@ -305,6 +306,7 @@ class _Solver:
         stalled = False
         mx = eload = math.inf
         frozen = False
+        cap = MAX_STEP
         fixed = (p <= 0.0) if cav is None else cav.copy()
         fixed[0] = fixed[-1] = True
         for it in range(max_iter):
@@ -325,12 +327,18 @@ class _Solver:
             fresh = self.lu is None or stalled or not np.array_equal(fixed, self.fixed)
             if fresh:
                 self._factor(p, F, st, fixed)
-            rhs = -np.concatenate([R, [eload]]) * self.row_scale
-            d = sla.lu_solve(self.lu, rhs, check_finite=False)
+            res = -np.concatenate([R, [eload]])
+            d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
+            mx = np.abs(d[:n]).max()
+            if not fresh and mx > 0.5 * last_dp:
+                # the reused Jacobian does not contract: refactor at this iterate and redo the step
+                self._factor(p, F, st, fixed)
+                fresh = True
+                d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
+                mx = np.abs(d[:n]).max()
             dp = d[:n] * ps
             dh0 = d[n] * self.h_scale
-            mx = np.abs(dp).max() / ps
-            lam = 1.0 if mx < MAX_STEP else MAX_STEP / mx   # damping: no step above MAX_STEP reference pressures
+            lam = 1.0 if mx < cap else cap / mx   # damping: no step above `cap` reference pressures
             p = p + lam * dp
             if frozen:
                 fixed = fixed | (p < 0.0)
@@ -348,7 +356,7 @@ class _Solver:
                 F = _fields(p, h0, st, grid, lb, fixed)
                 self.n_fft += 1
                 return p, h0, F, it + 1, mx, eload
-            stalled = (not fresh) and mx > 0.25 * last_dp   # the frozen Jacobian contracts too slowly
+            stalled = (not fresh) and mx > 0.25 * last_dp   # the reused Jacobian contracts too slowly
             last_dp = mx
         raise ConvergenceError(where, mx, f"Newton did not converge in {max_iter} iterations; load error {eload:.2e}")
 
@@ -400,6 +408,7 @@ class EngagementResult:
     snapshot_p_pa: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     snapshot_h_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     friction_power_w: np.ndarray | None = None
+    step_splits: np.ndarray | None = None   # 2**k substeps were needed at that step (0: none)
     notes: tuple = ()
     elapsed_s: float = 0.0
     factorizations: int = 0
@@ -571,13 +580,39 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         profiles = surface_profiles(roughness, length, grid.dx)
     x_rel = grid.x - grid.x[0]   # material coordinate at t = 0: xi = x - x_left
 
-    def rough_at(k):
+    off1 = X1[-1] if X1[-1] > 0 else 0.0
+    off2 = X2[-1] if X2[-1] > 0 else 0.0
+
+    def rough_at(x1, x2):
         if profiles is None:
             return np.zeros(grid.n)
-        # surface j's material point under x at time t_k: xi = x - x_left - X_j + travel offset so xi >= 0
-        off1 = X1[-1] if X1[-1] > 0 else 0.0
-        off2 = X2[-1] if X2[-1] > 0 else 0.0
-        return profiles[0].at(x_rel - X1[k] + off1) + profiles[1].at(x_rel - X2[k] + off2)
+        # surface j's material point under x after travelling X_j: xi = x - x_left - X_j (+ offset, xi >= 0)
+        return profiles[0].at(x_rel - x1 + off1) + profiles[1].at(x_rel - x2 + off2)
+
+    def advance(k, p, h0, m_prev, cav):
+        """From the solved step k - 1 to step k; on failure the step is split (2, 4, ... substeps)."""
+        where = f"time step {k} (t = {t[k]:.6e} s)"
+        err = None
+        for depth in range(MAX_SPLIT + 1):
+            nsub = 2**depth
+            try:
+                pp, hh, mm, cc = p, h0, m_prev, cav
+                its_tot = 0
+                for j in range(1, nsub + 1):
+                    a = j / nsub
+                    st = _Step(W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
+                               U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
+                               rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
+                               nsub / dt, mm)
+                    wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
+                    pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc)
+                    mm, cc = F.carry, F.cav
+                    its_tot += its
+                return pp, hh, F, st, its_tot, eload, depth
+            except ConvergenceError as exc:
+                err = exc
+                solver.lu = None
+        raise err
 
     wmax = float(W.max())
     contact_on = W > NO_CONTACT_LOAD_FRACTION * wmax if wmax > 0 else np.zeros(nt, bool)
@@ -586,6 +621,8 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     hcen = np.full(nt, np.nan)
     pmax = np.zeros(nt)
     iters = np.zeros(nt, dtype=int)
+    splits = np.zeros(nt, dtype=int)
+    cav = None
     snap_idx = np.unique(np.linspace(0, nt - 1, snapshots).round().astype(int)) if snapshots > 0 else np.zeros(0, int)
     snap_p, snap_h = [], []
     ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), ep))
@@ -596,14 +633,14 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     for k in range(nt):
         where = f"time step {k} (t = {t[k]:.6e} s)"
         if not contact_on[k]:
-            p, m_prev = None, None
+            p, m_prev, cav = None, None, None
             if k in snap_idx:
                 snap_p.append(np.zeros(grid.n))
                 snap_h.append(np.full(grid.n, np.nan))
             if progress is not None:
                 progress(k + 1, nt)
             continue
-        rough = rough_at(k)
+        rough = rough_at(X1[k], X2[k])
         if p is None:
             # start: steady smooth solution, then the roughness faded in over ROUGH_RAMP pseudo-steps
             p0, h00, _ = _initial_guess(grid, W[k], REQ[k], 0.5 * (U1[k] + U2[k]), lub)
@@ -615,9 +652,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                     st = _Step(W[k], REQ[k], U1[k], U2[k], rough * (j / ROUGH_RAMP), 1.0 / dt, F.carry)
                     p, h0, F, its, res, eload = solver.solve(p, h0, st, where + f" (roughness ramp {j}/{ROUGH_RAMP})")
         else:
-            st = _Step(W[k], REQ[k], U1[k], U2[k], rough, 1.0 / dt, m_prev)
-            p, h0, F, its, res, eload = solver.solve(p, h0, st, where)
-        m_prev = F.carry
+            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav)
+            splits[k] = depth
+        m_prev, cav = F.carry, F.cav
         iters[k] = its
         cm, fs, fr, f1, f2, pw = _forces(p, F, st, U1k[k], U2k[k], grid, lb, face, options.friction_form)
         out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
@@ -642,7 +679,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         x_m=grid.x.copy(), snapshot_steps=snap_idx,
         snapshot_p_pa=np.array(snap_p) if snap_p else np.zeros((0, grid.n)),
         snapshot_h_m=np.array(snap_h) if snap_h else np.zeros((0, grid.n)),
-        friction_power_w=out["power"], notes=tuple(notes), elapsed_s=time.perf_counter() - t_start,
+        friction_power_w=out["power"], step_splits=splits, notes=tuple(notes), elapsed_s=time.perf_counter() - t_start,
         factorizations=solver.n_factor)
 
 
