@@ -75,6 +75,7 @@ class Recorder(Node):
         self.stream = open(self.path, "wb")
         self.writer = Writer(self.stream, chunk_size=chunk, compression=CompressionType.ZSTD)
         self.writer.start(profile="ros2", library="tribodyn recorder")
+        self.writer.flush()                      # the header is on disk from the start
         wanted = [t for t in topics if t] or list(TOPICS)
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}

@@ -1,0 +1,65 @@
+"""The recorder survives being stopped: SIGTERM closes the MCAP with its summary; after SIGKILL
+everything up to the last periodic flush (<= 1 s) is still readable."""
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+
+from ros_support import PY, ROOT, require_netns, ros_env, run, start
+
+pytestmark = pytest.mark.ros
+
+REFERENCE = ROOT / "recordings" / "reference" / "paper_example_small.mcap"
+REC = [PY, "-m", "tribodyn.ros_nodes.recorder", "--ros-args"]
+TOPICS = "[/tribodyn/sensors,/tribodyn/dte,/tribodyn/bearing1/wrench,/tribodyn/bearing2/wrench,/clock]"
+
+
+def _record_a_replay(env, out, stop_signal):
+    """Record the reference's stream topics (replayed at 1/20 speed: about 1 s), wait 1.5 s (three
+    flush periods), then stop the recorder with stop_signal. Returns (recorder rc, messages sent)."""
+    rec = start([*REC, "-p", f"output:={out}", "-p", f"topics:={TOPICS}", "-p", "flush_period_s:=0.5"], env)
+    try:
+        p = run([PY, "-m", "tribodyn", "replay", str(REFERENCE), "--rate", "0.05", "--linger", "0.5", "--json",
+                 "--wait-subscribers", "1", "--wait-topic", "/tribodyn/sensors",
+                 "--topics", "/tribodyn/sensors", "/tribodyn/dte", "/tribodyn/bearing1/wrench",
+                 "/tribodyn/bearing2/wrench", "/clock"], env, timeout=120)
+        sent = json.loads(p.stdout.strip().splitlines()[-1])["messages"]
+        time.sleep(1.5)
+    finally:
+        rec.send_signal(stop_signal)
+        rec.communicate(timeout=30)
+    return rec.returncode, sent
+
+
+def test_sigterm_closes_the_file_with_its_summary(tmp_path):
+    require_netns()
+    from mcap.reader import make_reader
+    out = tmp_path / "term.mcap"
+    rc, sent = _record_a_replay(ros_env(tmp_path), out, signal.SIGTERM)
+    assert rc == 0
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        n = sum(1 for _ in reader.iter_messages())
+    assert summary is not None and summary.statistics.message_count == n == sent > 0
+
+
+def test_sigkill_loses_at_most_the_last_flush_period(tmp_path):
+    require_netns()
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Message
+    out = tmp_path / "kill.mcap"
+    _, sent = _record_a_replay(ros_env(tmp_path), out, signal.SIGKILL)
+    assert out.stat().st_size > 0
+    n = 0
+    with open(out, "rb") as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                n += isinstance(rec, Message)
+        except Exception:
+            pass                          # the torn tail after the last flush
+    # the last message came 1.5 s (three flush periods) before the kill: nothing may be lost
+    assert n == sent > 0
