@@ -190,7 +190,16 @@ def node_main(factory, args=None, period: float = 0.05) -> int:
     node = None
     code = 0
     try:
-        node = factory()
+        try:
+            node = factory()
+        except Exception as exc:
+            from rclpy.exceptions import ParameterException
+            from tribodyn.core.errors import InputError
+            if isinstance(exc, (InputError, ParameterException)):
+                # a bad parameter or configuration: one line, no traceback
+                print(f"{getattr(factory, '__name__', 'node')}: error: {exc}".splitlines()[0], file=sys.stderr)
+                return 2
+            raise
         while not Stop.requested and not getattr(node, "done", False) and rclpy.ok():
             rclpy.spin_once(node, timeout_sec=period)
             step = getattr(node, "step", None)
