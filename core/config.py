@@ -262,8 +262,12 @@ class DynamicsOptions:
     positions_per_cycle: int = 256        # fixed grid of mesh positions over one mesh cycle
     harmonics: int = 10                    # Q in the paper's rms definition
     tolerance: float = 1e-10               # periodic steady state (relative), far below the 1e-5 coupling
+    # Sign of the friction forcing in the x equations (11c, 11f): "printed" = as in the paper;
+    # "consistent" = the sign the paper's own cm terms imply (virtual work with Eq. 4), see core/dynamics.py.
+    friction_x_forcing: str = "printed"
 
     def __post_init__(self):
+        check_choice("dynamics.friction_x_forcing", self.friction_x_forcing, ("printed", "consistent"))
         check_int("dynamics.positions_per_cycle", self.positions_per_cycle, 16, 65536)
         check_int("dynamics.harmonics", self.harmonics, 1, 100)
         check_range("dynamics.tolerance", self.tolerance, 1e-15, 1e-6)

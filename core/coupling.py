@@ -97,6 +97,7 @@ class CoupledResult:
             "tolerance": self.tolerance, "residual_history": [float(r) for r in self.residual_history],
             "cm_max_ns_per_m": float(np.max(self.lubrication.mesh_damping_ns_per_m, initial=0.0)),
             "coupled": self.coupled, "friction_form": self.config.ehl.friction_form,
+            "friction_x_forcing": self.config.dynamics.friction_x_forcing,
             "mesh_frequency_hz": op.mesh_frequency_hz, "torque_nm": op.torque_nm,
             "temperature_c": op.temperature_c, "rq_m": self.config.roughness.rq_m,
         })

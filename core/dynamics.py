@@ -16,8 +16,9 @@ e = eps_d - eps_s with half-backlash l; eps_d = r1 th1 + y1 - r2 th2 - y2 (the D
 Note on signs: the cm terms of (11) are those of a tangential viscous force -cm (u1 - u2)_vib
 acting on the pinion surface (virtual work with Eq. 4: +R1 on theta1, -1 on x1), but the printed
 x-forcing terms +S[Fs - Fr] in (11c) and -S[Fs + Fr] in (11f) have the opposite sign to that
-virtual-work form. `friction_x_sign = +1` (default) is the equation as printed; -1 the
-virtual-work-consistent alternative. Both are documented in the result (`friction_x_sign`).
+virtual-work form. `friction_x_sign = +1` (default, config dynamics.friction_x_forcing = "printed")
+is the equation as printed; -1 ("consistent") the virtual-work-consistent alternative. The result
+records which was used (`friction_x_sign`).
 
 Speed: the nominal speed w1 = 2 pi fm / Z1 is held; T2 is the load torque that keeps the mean
 speed nominal (an unknown of the periodic problem; T2 = T1 r2 / r1 exactly when uncoupled). The
@@ -517,13 +518,16 @@ def _floquet_max(phi: np.ndarray) -> float:
 def solve_periodic(cfg: Config, lubrication: PairLubrication | None = None, initial_state=None, *,
                    steps_per_mode_period: int = 128, min_steps: int = 512, max_iterations: int = 40,
                    first_attempt_iterations: int = 20,
-                   max_transient_periods: int = 2000, friction_x_sign: float = 1.0,
+                   max_transient_periods: int = 2000, friction_x_sign: float | None = None,
                    raise_on_failure: bool = False) -> DynamicsResult:
     """Periodic steady state of Eq. (11) at cfg.operating (see the module doc for the method).
 
     lubrication: per-pair cm, Fs, Fr along the engagement (None = uncoupled, all zero).
     initial_state: a previous DynamicsResult, its .initial_state (13: x0 and T2) or a 12-state;
-    None starts from the linearised time-invariant response."""
+    None starts from the linearised time-invariant response.
+    friction_x_sign: None takes cfg.dynamics.friction_x_forcing ("printed" = +1, "consistent" = -1)."""
+    if friction_x_sign is None:
+        friction_x_sign = 1.0 if cfg.dynamics.friction_x_forcing == "printed" else -1.0
     if friction_x_sign not in (1.0, -1.0):
         raise InputError("friction_x_sign", friction_x_sign, "+1 (Eq. 11 as printed) or -1")
     geom = mesh_geometry(cfg.gear)
