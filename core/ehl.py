@@ -198,10 +198,26 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray) -> _Fields:
     return F
 
 
+def _faces(f):
+    """Face flow coefficients: harmonic means (a face next to a closed gap, f = 0, carries no
+    pressure flow; second-order accurate where f is smooth)."""
+    a, b, c = f[:-2], f[1:-1], f[2:]
+    fe = 2.0 * b * c / np.maximum(b + c, 1e-300)
+    fw = 2.0 * a * b / np.maximum(a + b, 1e-300)
+    return fe, fw
+
+
+def _face_weights(f):
+    """d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i for the harmonic faces."""
+    a, b, c = f[:-2], f[1:-1], f[2:]
+    se = np.maximum((b + c) ** 2, 1e-300)
+    sw = np.maximum((a + b) ** 2, 1e-300)
+    return 2.0 * c * c / se, 2.0 * b * b / se, 2.0 * b * b / sw, 2.0 * a * a / sw
+
+
 def _residual(p, F: _Fields, st: _Step, dx: float) -> np.ndarray:
     f, m, carry = F.f, F.m, F.carry
-    fe = 0.5 * (f[1:-1] + f[2:])
-    fw = 0.5 * (f[:-2] + f[1:-1])
+    fe, fw = _faces(f)
     R = np.empty_like(p)
     R[0] = p[0]
     R[-1] = p[-1]
@@ -223,16 +239,16 @@ def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
     i = slice(1, n - 1)
     dpe = (p[2:] - p[1:-1]) / dx2
     dpw = (p[1:-1] - p[:-2]) / dx2
-    fe = 0.5 * (f[1:-1] + f[2:])
-    fw = 0.5 * (f[:-2] + f[1:-1])
+    fe, fw = _faces(f)
+    we_i, we_e, ww_w, ww_i = _face_weights(f)
     c = ur / dx + idt
     up = np.where(F.cav[:-2] | (h[:-2] < CONTACT_FILM_M), 0.0, ur / dx)   # upwind neighbour in full film
-    ap[0, i] = fw / dx2 - 0.5 * fp[:-2] * dpw + up * h[:-2] * drho[:-2]
-    ap[1, i] = -(fe + fw) / dx2 + 0.5 * fp[1:-1] * (dpe - dpw) - c * h[1:-1] * drho[1:-1]
-    ap[2, i] = fe / dx2 + 0.5 * fp[2:] * dpe
-    ah[0, i] = -0.5 * fh[:-2] * dpw + up * rho[:-2]
-    ah[1, i] = 0.5 * fh[1:-1] * (dpe - dpw) - c * rho[1:-1]
-    ah[2, i] = 0.5 * fh[2:] * dpe
+    ap[0, i] = fw / dx2 - ww_w * fp[:-2] * dpw + up * h[:-2] * drho[:-2]
+    ap[1, i] = -(fe + fw) / dx2 + fp[1:-1] * (we_i * dpe - ww_i * dpw) - c * h[1:-1] * drho[1:-1]
+    ap[2, i] = fe / dx2 + we_e * fp[2:] * dpe
+    ah[0, i] = -ww_w * fh[:-2] * dpw + up * rho[:-2]
+    ah[1, i] = fh[1:-1] * (we_i * dpe - ww_i * dpw) - c * rho[1:-1]
+    ah[2, i] = we_e * fh[2:] * dpe
     ap[:, fixed] = 0.0
     ah[:, fixed] = 0.0
     ap[1, fixed] = 1.0
@@ -243,8 +259,7 @@ def _diag(p, F: _Fields, st: _Step, dx: float, k0: float) -> np.ndarray:
     """Diagonal of d R / d p (with the self-influence K0 of the deflection), negative."""
     f = F.f
     d = np.full(p.shape[0], -1.0)
-    fe = 0.5 * (f[1:-1] + f[2:])
-    fw = 0.5 * (f[:-2] + f[1:-1])
+    fe, fw = _faces(f)
     c = st.ur / dx + st.inv_dt
     d[1:-1] = -(fe + fw) / dx**2 - c * (F.rho[1:-1] * k0 + F.h[1:-1] * F.drho[1:-1])
     return np.minimum(d, -1e-300)
