@@ -1,7 +1,9 @@
 """`tribodyn sweep --from HZ --to HZ --step HZ [--direction up|down] [--uncoupled] --out FILE.csv`.
 
 Points are solved in sweep order, each started from its neighbour's periodic state (continuation),
-with a progress bar on stderr. One CSV row a point: mesh_frequency_hz and the point summary."""
+with a progress bar on stderr. One CSV row a point: mesh_frequency_hz and the point summary.
+Coupled sweeps seed every point by that continuation and then solve the points on a process pool
+(--workers) or a Dask cluster (--scheduler): same numbers whichever executor runs them."""
 from __future__ import annotations
 
 import math
@@ -20,18 +22,22 @@ def run(args):
             raise InputError("--" + opt[:-3].replace("_", "-"), v, "a finite number")
     cfg = config_from_args(args)
     freqs = sweep_frequencies(args.from_hz, args.to_hz, args.step_hz, args.direction)
-    if args.uncoupled:
-        solver = uncoupled_point
-    else:
-        try:
-            from tribodyn.core.coupling import solve_coupled_point as solver
-        except ImportError:
-            print("tribodyn sweep: error: the coupled sweep is not available yet (it lands with the coupling "
-                  "issue); use --uncoupled", file=sys.stderr)
-            return 2
     bar = None if args.quiet else progress_bar(sys.stderr)
-    res = run_sweep(cfg, freqs, solver, direction=args.direction, progress=bar)
+    if args.uncoupled:
+        res = run_sweep(cfg, freqs, uncoupled_point, direction=args.direction, progress=bar)
+    else:
+        from tribodyn.core.errors import check_int
+        from tribodyn.core.study import coupled_sweep, dask_executor, default_executor
+        ex = dask_executor(args.scheduler) if args.scheduler else default_executor(
+            check_int("--workers", args.workers, 1, 256) if args.workers is not None else None)
+        try:
+            res = coupled_sweep(cfg, freqs, executor=ex, progress=bar)
+        finally:
+            ex.shutdown()
     path = res.to_csv(args.out)
+    if args.npz:
+        from tribodyn.core.study import write_npz
+        write_npz(res, args.npz)
     n_bad = sum(1 for r in res.rows if not r.get("converged", False))
     if args.json:
         emit_json({"out": str(path), "points": len(res.rows), "direction": args.direction,
@@ -51,5 +57,9 @@ def register(sub):
     p.add_argument("--out", required=True, metavar="FILE.csv")
     p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--npz", metavar="FILE.npz", help="also write the time histories of every point (compact binary)")
+    p.add_argument("--workers", type=int, metavar="N", help="process-pool size for coupled points (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run coupled points on a Dask cluster (extra tribodyn[cluster]), e.g. tcp://127.0.0.1:8786")
     add_operating_args(p, frequency=False)
     p.set_defaults(func=run)
