@@ -2,8 +2,9 @@
 `../shared/tools/netns-run .venv/bin/python -m bench ros`).
 
 1. Coupled solve over ROS (EHL and dynamics nodes, separate processes, one exchange a
-   iteration) vs in process (tribodyn.core.coupling.solve_coupled), both warm (numba compiled):
-   best of the warm runs; target ratio <= 1.10.
+   iteration) vs in process (tribodyn.core.coupling.solve_coupled), both warm (numba compiled),
+   interleaved (in process, then over ROS through the dynamics node's ~/solve service, 3 times)
+   so that the load of a shared machine hits both alike: ratio of the medians; target <= 1.10.
 2. Sustained sensor stream: the sensor publisher streams at real time (real_time_factor 1) at
    increasing per-channel rates (5 channels, batched ~50 blocks/s); a subscriber in another
    process (this one) counts blocks by sequence number: loss and received rate, plus the
@@ -37,30 +38,30 @@ def _overrides() -> list[str]:
     return [s for s in raw.split(",") if s]
 
 
-def _in_process(overrides) -> tuple[list[float], dict]:
+def _config(overrides):
     from tribodyn.core.config import load_config
-    from tribodyn.core.coupling import solve_coupled
     ov = {}
     for s in overrides:
         k, v = s.split("=", 1)
         ov[k] = int(v) if v.lstrip("-").isdigit() else float(v)
-    cfg = load_config(None, ov)
-    times, summ = [], None
-    for _ in range(1 + WARM_RUNS):                    # the first run compiles
-        t0 = time.perf_counter()
-        r = solve_coupled(cfg)
-        times.append(time.perf_counter() - t0)
-        summ = r.summary()
-    return times, summ
+    return load_config(None, ov)
+
+
+def _timed_solve(cfg):
+    from tribodyn.core.coupling import solve_coupled
+    t0 = time.perf_counter()
+    r = solve_coupled(cfg)
+    return time.perf_counter() - t0, r.summary()
 
 
 def main():
     overrides = _overrides()
     print(f"grid overrides: {overrides or 'none (full resolution)'}; load average {os.getloadavg()[0]:.2f} "
           f"on {os.cpu_count()} CPUs (timings on a shared machine are noisy)", flush=True)
-    t_in, ref = _in_process(overrides)
-    print(f"in process: solve_coupled {', '.join(f'{t:.2f}' for t in t_in)} s (first compiles); "
-          f"{ref['iterations']} iterations, residuals {ref['residual_history']}", flush=True)
+    cfg = _config(overrides)
+    t_compile, ref = _timed_solve(cfg)              # compiles (numba) in this process
+    print(f"in process warm-up {t_compile:.2f} s: {ref['iterations']} iterations, residuals "
+          f"{ref['residual_history']}", flush=True)
 
     from tribodyn.ros_nodes import _common as rc
     from tribodyn.ros_nodes.supervisor import NodeSpec, Supervisor
@@ -68,13 +69,14 @@ def main():
     from rclpy.qos import QoSProfile
     from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
     from tribodyn_msgs.msg import SensorBlock, SolutionSummary
 
     work = tempfile.mkdtemp(prefix="tribodyn-bench-ros-")
     ov = ["-p", "overrides:=[" + ",".join(overrides) + "]"] if overrides else []
     sup = Supervisor([NodeSpec("ehl", "tribodyn.ros_nodes.ehl_node", []),
                       NodeSpec("dynamics", "tribodyn.ros_nodes.dynamics_node",
-                               ["-p", f"repeat:={1 + WARM_RUNS}", *ov], restart=False)],
+                               ["-p", "repeat:=1", *ov], restart=False)],
                      log_dir=os.path.join(work, "logs"))
     rc.init([])
     node = rclpy.create_node("bench", namespace="tribodyn")
@@ -102,17 +104,31 @@ def main():
     try:
         sup.start()
         end = time.monotonic() + 3600
-        while len(sols) < 1 + WARM_RUNS and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-            sup.poll()
-        t_ros = [s.solve_wall_s for s in sols]
+        def wait_solutions(n):
+            while len(sols) < n and time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+                sup.poll()
+            if len(sols) < n:
+                raise RuntimeError("no solution from the dynamics node")
+        wait_solutions(1)                                   # the nodes' warm-up run
+        print(f"over ROS warm-up {sols[0].solve_wall_s:.2f} s", flush=True)
+        client = node.create_client(Trigger, "/tribodyn/dynamics/solve")
+        client.wait_for_service(timeout_sec=30)
+        t_in, t_ros = [], []
+        for i in range(WARM_RUNS + 1):
+            t, summ = _timed_solve(cfg)
+            t_in.append(t)
+            fut = client.call_async(Trigger.Request())
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=30)
+            wait_solutions(2 + i)
+            t_ros.append(sols[-1].solve_wall_s)
+            print(f"  pair {i + 1}: in process {t:.2f} s, over ROS {t_ros[-1]:.2f} s "
+                  f"(load average {os.getloadavg()[0]:.2f})", flush=True)
         same = [list(s.residual_history) == ref["residual_history"] for s in sols]
-        best_in, best_ros = min(t_in[1:]), min(t_ros[1:])
-        print(f"over ROS:   solve {', '.join(f'{t:.2f}' for t in t_ros)} s (first compiles); "
-              f"residual history identical to in process: {same}", flush=True)
-        print(f"load average now {os.getloadavg()[0]:.2f}", flush=True)
-        print(f"RESULT coupled solve ROS / in process (warm, best of {WARM_RUNS}): {best_ros:.3f} s / {best_in:.3f} s "
-              f"= {best_ros / best_in:.3f}x (target <= 1.10)", flush=True)
+        med_in, med_ros = sorted(t_in)[len(t_in) // 2], sorted(t_ros)[len(t_ros) // 2]
+        print(f"residual history over ROS identical to in process: {same}", flush=True)
+        print(f"RESULT coupled solve ROS / in process (warm, interleaved, median of {len(t_in)}): "
+              f"{med_ros:.3f} s / {med_in:.3f} s = {med_ros / med_in:.3f}x (target <= 1.10)", flush=True)
 
         print("sensor stream (5 channels, real time, batched ~50 blocks/s):", flush=True)
         for rate in RATES:

@@ -28,6 +28,8 @@ import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 from tribodyn_msgs.msg import EngagementReply, EngagementRequest, SolutionSummary  # noqa: E402
 
 from tribodyn.core.config import config_from_dict  # noqa: E402
@@ -110,14 +112,18 @@ class DynamicsNode(Node):
         self.req_pub = self.create_publisher(EngagementRequest, "engagement_request", EXCHANGE_QOS)
         self.sol_pub = self.create_publisher(SolutionSummary, "solution", LATCHED_QOS)
         self.create_subscription(EngagementReply, "engagement_reply", self.on_reply, EXCHANGE_QOS)
+        # ~/solve (std_srvs/Trigger): start another run of the same operating point (new run_id)
+        self.create_service(Trigger, "~/solve", self.on_solve,
+                            qos_profile=QoSProfile(depth=16, reliability=ReliabilityPolicy.RELIABLE))
         self.run_id = ""
         self.pending: tuple | None = None      # (run_id, iteration, request positions)
         self.accepted: set = set()             # (run_id, iteration) with an accepted reply
         self.reply: EngagementReply | None = None
         self.progress_at = 0.0                 # last STATUS_IN_PROGRESS heartbeat of the pending request
         self.last_solve_s = 0.0
-        self.started = False
         self.runs = 0
+        self.queued = self.p.repeat            # runs still to do
+        self.running = False
         self.done = False
         self.exit_code = 0
         self.result = None
@@ -125,6 +131,13 @@ class DynamicsNode(Node):
         self.get_logger().info(f"configured: fm = {op.mesh_frequency_hz:g} Hz, T1 = {op.torque_nm:g} N m, "
                                f"{op.temperature_c:g} C, Rq = {self.cfg.roughness.rq_m * 1e6:g} um, "
                                f"digest {self.cfg_digest[:12]}")
+
+    def on_solve(self, request, response):
+        """~/solve: queue one more run (it starts when the current one, if any, has ended)."""
+        self.queued += 1
+        response.success = True
+        response.message = "run queued" + (" after the current one" if self.running else "")
+        return response
 
     # -- replies --------------------------------------------------------------------------------
     def _check(self, msg: EngagementReply) -> str:
@@ -206,10 +219,17 @@ class DynamicsNode(Node):
 
     # -- the run --------------------------------------------------------------------------------
     def step(self):
-        if self.started or self.done:
+        if self.running or self.done or self.queued <= 0:
             return
-        self.started = True
+        self.queued -= 1
+        self.running = True
         self.runs += 1
+        try:
+            self._run()
+        finally:
+            self.running = False
+
+    def _run(self):
         self.run_id = uuid.uuid4().hex[:12]
         C = self.coupling
         cfg = self.cfg
@@ -271,8 +291,7 @@ class DynamicsNode(Node):
                          fby_rms_n=repr(msg.fby_rms_n), fbx_rms_n=repr(msg.fbx_rms_n), solve_wall_s=f"{wall:.3f}")
         if not msg.converged:
             self.exit_code = 3
-        if self.runs < self.p.repeat:
-            self.started = False
+        if self.queued > 0:
             return
         if self.p.exit_after_run:
             # give late reliable subscribers a moment to take the latched sample
