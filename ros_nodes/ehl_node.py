@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 import time
 
 import numpy as np
@@ -80,8 +81,8 @@ class EhlNode(Node):
         self.snapshots = declare(self, "snapshots", 5, "pressure/film snapshots published per engagement (0: none)",
                                  0, 100)
         self.cache_size = declare(self, "reply_cache", 4, "replies kept for re-requests", 1, 1000)
-        self.heartbeat_s = declare(self, "heartbeat_period_s", 2.0, "STATUS_IN_PROGRESS replies while solving, "
-                                   "at most one per period [s] (0: none)", 0.0, 3600.0)
+        self.heartbeat_s = declare(self, "heartbeat_period_s", 2.0, "period of the STATUS_IN_PROGRESS replies while "
+                                   "solving [s] (0: none)", 0.0, 3600.0)
         self.coupling = coupling_module()
         self.diag = Diagnostics(self)
         self.pub = self.create_publisher(EngagementReply, "engagement_reply", EXCHANGE_QOS)
@@ -138,17 +139,26 @@ class EhlNode(Node):
         reply = EngagementReply(run_id=msg.run_id, iteration=msg.iteration, attempt=msg.attempt,
                                 config_digest=msg.config_digest)
         t0 = time.perf_counter()
-        beat = {"t": time.monotonic()}
+        state = {"progress": 0.0}
 
         def progress(step, n_steps):
-            # a heartbeat while solving: the dynamics node extends its reply deadline
-            if self.heartbeat_s > 0 and time.monotonic() - beat["t"] >= self.heartbeat_s:
-                beat["t"] = time.monotonic()
+            state["progress"] = float(step) / max(1, n_steps)
+
+        stop = threading.Event()
+
+        def heartbeat():
+            # STATUS_IN_PROGRESS while solving (a thread: also during the solver's set-up), so the
+            # dynamics node extends its reply deadline instead of re-requesting
+            while not stop.wait(self.heartbeat_s):
                 hb = EngagementReply(run_id=msg.run_id, iteration=msg.iteration, attempt=msg.attempt,
                                      config_digest=msg.config_digest, status=EngagementReply.STATUS_IN_PROGRESS,
-                                     progress=float(step) / max(1, n_steps))
+                                     progress=state["progress"])
                 hb.header.stamp = self.get_clock().now().to_msg()
                 self.pub.publish(hb)
+
+        beat = threading.Thread(target=heartbeat, daemon=True) if self.heartbeat_s > 0 else None
+        if beat is not None:
+            beat.start()
         try:
             eng, lub = self.coupling.ehl_step(cfg, kin, snapshots=self.snapshots, progress=progress)
             fill_reply(reply, eng, lub, time.perf_counter() - t0)
@@ -159,6 +169,10 @@ class EhlNode(Node):
             reply.engagement_position = farray(kin.engagement_position)
             eng = None
             self.diag.report("error", f"EHL step failed: {reply.error}", **ident)
+        finally:
+            stop.set()
+            if beat is not None:
+                beat.join()
         reply.header.stamp = self.get_clock().now().to_msg()
         self.pub.publish(reply)
         self.solved += 1

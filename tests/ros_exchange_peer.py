@@ -4,6 +4,8 @@
         plays the EHL node: to every first request it answers with a malformed reply and a stale
         one but no valid reply (so the dynamics node must time out and re-request); a re-request
         gets the real EHL result, published twice (the second is a duplicate).
+    python tests/ros_exchange_peer.py trigger SECONDS
+        calls /tribodyn/dynamics/solve (std_srvs/Trigger) once and prints the response.
     python tests/ros_exchange_peer.py bad_dynamics SECONDS
         plays the dynamics node against the real EHL node: a request with a wrong config digest,
         a valid one (iteration 2), a duplicate of it, a stale one (iteration 1), and a re-request
@@ -97,10 +99,23 @@ def bad_dynamics(node, seconds):
                           "n": len(r.mesh_damping_ns_per_m), "cm": list(r.mesh_damping_ns_per_m)[:5]}), flush=True)
 
 
+def trigger(node, seconds):
+    """Call the dynamics node's ~/solve service once; print its response as JSON."""
+    from std_srvs.srv import Trigger
+    cli = node.create_client(Trigger, "/tribodyn/dynamics/solve")
+    if not cli.wait_for_service(timeout_sec=seconds):
+        print(json.dumps({"error": "no service"}), flush=True)
+        return
+    fut = cli.call_async(Trigger.Request())
+    rclpy.spin_until_future_complete(node, fut, timeout_sec=seconds)
+    r = fut.result()
+    print(json.dumps({"success": bool(r.success), "message": r.message}), flush=True)
+
+
 if __name__ == "__main__":
     mode, seconds = sys.argv[1], float(sys.argv[2])
     init([])
     node = rclpy.create_node("peer", namespace="tribodyn")
-    (bad_ehl if mode == "bad_ehl" else bad_dynamics)(node, seconds)
+    {"bad_ehl": bad_ehl, "bad_dynamics": bad_dynamics, "trigger": trigger}[mode](node, seconds)
     node.destroy_node()
     rclpy.shutdown()

@@ -125,3 +125,42 @@ def test_supervisor_restarts_a_killed_ehl_node_and_the_run_converges(tmp_path):
     ref = _reference()
     assert f"'dte_rms_m': '{ref['dte_rms_m']!r}'" in dyn_log, dyn_log
     assert codes["ehl"] == 0
+
+
+HEARTBEAT_S = 0.02     # 0 here makes the test fail: the EHL solves take longer than 0.15 s
+
+
+def test_heartbeats_prevent_re_requests_and_solve_service_runs_again(tmp_path):
+    """A reply deadline far below the EHL solve time (which includes numba start-up) causes no
+    re-request while the EHL node sends heartbeats; ~/solve runs the point again, same result."""
+    require_netns()
+    env = ros_env(tmp_path)
+    out = tmp_path / "diag.json"
+    lst = _listen(env, out, ["/diagnostics", "/tribodyn/solution"])
+    ehl = start([*EHL, "-p", f"heartbeat_period_s:={HEARTBEAT_S}"], env)
+    dyn = start([*DYN, "-p", "reply_timeout_s:=0.15", *_overrides()], env)
+    log = []
+
+    def until_solution():                         # the node's own log (no discovery race)
+        while True:
+            line = dyn.stderr.readline()
+            assert line, "dynamics node ended:\n" + "".join(log)
+            log.append(line)
+            if "solution published" in line:
+                return
+    try:
+        until_solution()
+        p = run([PY, PEER, "trigger", "30"], env, timeout=90)
+        assert json.loads(p.stdout.strip().splitlines()[-1])["success"] is True
+        until_solution()
+    finally:
+        for proc in (dyn, ehl):
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=30)
+        _stop(lst)
+    got = json.loads(out.read_text())
+    text = "".join(log)
+    assert text.count("solution published") == 2, text
+    assert "re-requesting" not in text and "rejected" not in text, text
+    sols = [json.loads(t) for t in got["/tribodyn/solution"]["text"]]
+    assert len(sols) == 2 and sols[0]["residual_history"] == sols[1]["residual_history"]
