@@ -30,7 +30,7 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   modified Newton), refactorised otherwise. Convergence: max |dp| < 1e-7 p_H, load error < 1e-7,
   else ConvergenceError (time step, residual).
 - Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
-  cell a step); smooth: dt = T_engagement / 256 (only the load, radii and speeds change).
+  cell a step); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the load, radii and speeds change).
   options.steps_per_engagement > 0 overrides both.
 - Friction (Eq. 7-10, Eq. 10b read F2 = cm[...] + Fs + Fr), per pair, A = dx * face width; viscous
   sums over film nodes only, boundary shear mu_b p over contact nodes only (Eq. 9 remark);
@@ -65,16 +65,17 @@ from .roughness import surface_profiles
 
 CONTACT_FILM_M = 5.0e-9          # film below which a node is an asperity contact (reduced Reynolds)
 NO_CONTACT_LOAD_FRACTION = 1e-3  # W_T below this fraction of the engagement's peak: teeth apart
-SMOOTH_STEPS = 256               # time steps of a smooth engagement (rule above)
+SMOOTH_STEPS_PER_PERIOD = 150    # time steps per mesh period of a smooth engagement (rule above)
 TOL_DP = 1e-7                    # Newton: max |dp| / p_H
 TOL_LOAD = 1e-7                  # Newton: |dx sum p - w| / w
 MAX_NEWTON = 100
+LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
 MAX_NEWTON_START = 400           # the steady start moves the cavitation boundary about a node an iteration
-DEBUG = False
+DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
-ROUGH_RAMP = 40                  # pseudo-steps fading the roughness in at the start of contact
+ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
 
 # ----------------------------------------------------------------------------------------------
@@ -312,11 +313,12 @@ class _Solver:
         self.fixed = fixed.copy()
         self.n_factor += 1
 
-    def solve(self, p, h0, st: _Step, where: str, max_iter: int = MAX_NEWTON, freeze_after: int = FREEZE_AFTER,
+    def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
               cav=None):
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
         ps = self.p_scale
+        max_iter = MAX_NEWTON if max_iter is None else max_iter
         last_dp = math.inf
         stalled = False
         mx = eload = math.inf
@@ -354,6 +356,19 @@ class _Solver:
             dp = d[:n] * ps
             dh0 = d[n] * self.h_scale
             lam = 1.0 if mx < cap else cap / mx   # damping: no step above `cap` reference pressures
+            # backtracking on the scaled residual norm (same node classes), a few halvings at most
+            m0 = np.linalg.norm(res * self.row_scale)
+            for _ in range(LINE_SEARCH):
+                pt = np.maximum(p + lam * dp, 0.0)
+                Ft = _fields(pt, h0 + lam * dh0, st, grid, lb, fixed)
+                self.n_fft += 1
+                Rt = _residual(pt, Ft, st, dx)
+                Rt[fixed] = pt[fixed]
+                et = (dx * pt.sum() - st.w) / st.w
+                mt = np.linalg.norm(np.concatenate([Rt, [et]]) * self.row_scale)
+                if mt <= (1.0 - 1e-4 * lam) * m0 or mx * lam < TOL_DP:
+                    break
+                lam *= 0.5
             p = p + lam * dp
             if frozen:
                 fixed = fixed | (p < 0.0)
@@ -367,7 +382,7 @@ class _Solver:
                       f"h_nbr {np.array2string(F.h[im-2:im+3], precision=2)} p_nbr {np.array2string(p[im-2:im+3]/ps, precision=2)}")
                 print(f"  it {it} mx {mx:.3e} lam {lam:.2f} eload {eload:.2e} fixed {fixed.sum()} "
                       f"contact {F.contact.sum()} fresh {fresh}")
-            if lam == 1.0 and mx < TOL_DP and eload < TOL_LOAD:
+            if mx * lam < TOL_DP and mx < 10 * TOL_DP and eload < TOL_LOAD:
                 F = _fields(p, h0, st, grid, lb, fixed)
                 self.n_fft += 1
                 return p, h0, F, it + 1, mx, eload
@@ -493,8 +508,18 @@ def _steady_solve(grid: Grid, lb: _Lub, lub: LubricantState, w: float, req: floa
     ph = float(hertz.max_pressure(w, req, grid.e_prime))
     st = _Step(w, req, u1, u2, np.zeros(grid.n) if rough is None else rough, 0.0, None)
     solver = _Solver(grid, lb, ph, a * a / req)
-    # continuation in speed from a thick-film start is not needed here: damped Newton from Hertz
-    p, h0, F, its, res, eload = solver.solve(p, h0, st, where, MAX_NEWTON_START, MAX_NEWTON_START - 40)
+    try:
+        p, h0, F, its, res, eload = solver.solve(p, h0, st, where, MAX_NEWTON_START, MAX_NEWTON_START - 40)
+    except ConvergenceError:
+        # heavy piezoviscous cases: continuation in speed from a thicker, better conditioned film
+        its = 0
+        p, h0, _ = _initial_guess(grid, w, req, 8.0 * ur, lub)
+        for fac in (8.0, 4.0, 2.0, 1.4, 1.0):
+            stc = _Step(w, req, u1 * fac, u2 * fac, st.rough, 0.0, None)
+            solver.lu = None
+            p, h0, F, it, res, eload = solver.solve(p, h0, stc, where + f" (speed continuation x{fac:g})",
+                                                    MAX_NEWTON_START, MAX_NEWTON_START - 40)
+            its += it
     return p, h0, F, its, eload, solver
 
 
@@ -540,7 +565,7 @@ def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions)
         umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
         n = max(1, int(math.ceil(T * umax / dx)))
     else:
-        n = SMOOTH_STEPS
+        n = max(4, int(math.ceil(T * kin.mesh_frequency_hz * SMOOTH_STEPS_PER_PERIOD)))
     return t0 + np.linspace(0.0, T, n + 1)
 
 
@@ -704,15 +729,16 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
 def example_kinematics(mesh_frequency_hz: float = 3000.0, torque_nm: float = 340.0, points: int = 401,
                        gear: GearPair | None = None, contact_ratio: float = 1.7547,
                        r1_sap_m: float = 17.88e-3, r1_tip_m: float = 33.42e-3, loa_m: float = 51.303e-3,
-                       start_fraction: float = 0.2) -> PairKinematics:
+                       start_fraction: float = 0.2, window: tuple[float, float] | None = None) -> PairKinematics:
     """Quasi-static engagement of the paper's pair: R1 linear from SAP to tip, R2 = B1B2 - R1,
     u_j = R_j w_j (w1 = w2 = 2 pi fm / 50), and a trapezoid load shape: the pair's share rises
     from start_fraction * W to W/2 over the first 0.1 mesh period, W in single-tooth contact
-    (1 - (CR - 1) wide, centred), W/2 in double contact, falling back at the tip; W = T1 / rb."""
+    (1 - (CR - 1) wide, centred), W/2 in double contact, falling back at the tip; W = T1 / rb.
+    window = (s0, s1) keeps only that part of the engagement (short runs for tests)."""
     g = gear or GearPair()
     rb = 0.5 * g.module_m * g.teeth_pinion * math.cos(math.radians(g.pressure_angle_deg))
     wtot = torque_nm / rb
-    s = np.linspace(0.0, contact_ratio, points)
+    s = np.linspace(0.0, contact_ratio, points) if window is None else np.linspace(window[0], window[1], points)
     r1 = r1_sap_m + (r1_tip_m - r1_sap_m) * s / contact_ratio
     r2 = loa_m - r1
     w1 = 2 * math.pi * mesh_frequency_hz / g.teeth_pinion

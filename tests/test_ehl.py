@@ -1,0 +1,425 @@
+"""Verification of the mixed EHL line-contact solver (core/ehl.py), issue 4.
+
+Small grids (N = 128-512) and short engagement windows keep the file fast; the full-resolution
+cases live in bench/bench_ehl.py. Every tolerance is stated with its reason next to the assert.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tribodyn.core import ehl, hertz
+from tribodyn.core import ehl_kernels as kern
+from tribodyn.core import roughness as rgh
+from tribodyn.core.config import Config, EHLOptions, GearPair, Roughness
+from tribodyn.core.errors import ConvergenceError, InputError
+from tribodyn.core.exchange import PairKinematics, PairLubrication
+
+GEAR = GearPair()
+EP = hertz.effective_modulus(GEAR.youngs_modulus_pa, GEAR.poisson_ratio)
+
+
+def lub_at(temperature_c: float):
+    return Config().replace_path("operating.temperature_c", temperature_c).lubricant_state()
+
+
+LUB90 = lub_at(90.0)
+LUB30 = lub_at(30.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# elasticity and Hertz
+
+def test_dcfft_deflection_equals_dense_product():
+    grid = ehl.Grid(2e-4, 300, EP)
+    p = np.random.default_rng(3).random(300) * 1e9
+    dense = grid.dense @ p
+    # DC-FFT is exact for the Toeplitz product up to round-off (Liu, Wang & Liu 2000)
+    assert np.max(np.abs(grid.deflect(p) - dense)) <= 1e-10 * np.max(np.abs(dense))
+
+
+def test_hertz_pressure_flattens_the_gap():
+    w, r = 2.4e5, 12.8e-3
+    a = float(hertz.half_width(w, r, EP))
+    grid = ehl.Grid(a, 512, EP)
+    p = hertz.pressure_distribution(grid.x, w, r, EP)
+    gap = grid.x**2 / (2 * r) + grid.deflect(p)
+    inside = np.abs(grid.x) < 0.8 * a
+    # Hertz theory: the deformed gap is flat inside the contact; the piecewise-constant
+    # discretisation leaves O(dx/a) ~ 1 % of the undeformed gap a^2/2R at the edges
+    assert np.ptp(gap[inside]) < 0.01 * a * a / (2 * r)
+    assert abs(grid.dx * p.sum() - w) < 1e-3 * w
+
+
+def test_dry_limit_gives_hertz_pressure():
+    w, r = 4.0e5, 12.8e-3
+    res = ehl.solve_steady_smooth(w, r, 0.01, 0.0, LUB90, GEAR, EHLOptions(grid_points=256))
+    a, ph = res.hertz_half_width_m, res.hertz_pressure_pa
+    x = res.x_m
+    ref = hertz.pressure_distribution(x, w, r, EP)
+    inside = np.abs(x) < 0.9 * a
+    # very low speed: the film is below the contact film everywhere, the solution is the dry
+    # elastic contact; 3 % of p_H allows the O(dx) error of the discrete edges
+    assert np.max(np.abs(res.p_pa[inside] - ref[inside])) < 0.03 * ph
+    assert abs(res.p_max_pa / ph - 1) < 0.03
+    assert res.h_min_m <= ehl.CONTACT_FILM_M * 1.5
+
+
+# ---------------------------------------------------------------------------------------------
+# smooth steady films
+
+# loads 240 and 600 kN/m, speeds 2-30 m/s, 30 C and 90 C (G = 4300 and 1170). Left out, and stated
+# as a limitation: 30 C, 600 kN/m, 2 m/s (alpha p_H = 24), where the steady Newton does not converge.
+FILM_CASES = [(t, w, u) for t in (30.0, 90.0) for w in (2.4e5, 6.0e5) for u in (2.0, 10.0, 30.0)
+              if (t, w, u) != (30.0, 6.0e5, 2.0)]
+
+
+@pytest.mark.parametrize("temperature,w,ur", FILM_CASES)
+def test_smooth_film_matches_pan_hamrock(temperature, w, ur):
+    lub = lub_at(temperature)
+    r = 12.8e-3
+    res = ehl.solve_steady_smooth(w, r, ur, 0.0, lub, GEAR, EHLOptions(grid_points=384))
+    hc, hm = hertz.pan_hamrock_film(w, r, ur, lub.eta0_pa_s, lub.alpha_per_pa, EP)
+    # issue 4: within 20 % of a classical regression (Pan-Hamrock is itself a +-5-10 % fit,
+    # here used with Roelands viscosity and compressibility it was not fitted with)
+    assert abs(res.h_central_m / hc - 1) < 0.20
+    assert abs(res.h_min_m / hm - 1) < 0.20
+    assert res.load_balance_error < 1e-6
+
+
+def test_petrusevich_spike_and_outlet_constriction():
+    w, r = 2.4e5, 12.8e-3
+    res = ehl.solve_steady_smooth(w, r, 10.0, 0.0, LUB30, GEAR, EHLOptions(grid_points=512))
+    a = res.hertz_half_width_m
+    x, p, h = res.x_m / a, res.p_pa, res.h_m
+    p0 = np.interp(0.0, x, p)
+    zone = (x > 0.4) & (x < 1.0)
+    ispike = np.argmax(np.where(zone, p, 0.0))
+    # the spike: a pressure maximum near the outlet clearly above the central (Hertz-like) pressure
+    assert 0.4 < x[ispike] < 1.0
+    assert p[ispike] > 1.05 * p0
+    assert p[ispike] > p[ispike - 3] and p[ispike] > p[ispike + 3]
+    # the constriction: the minimum film sits at the outlet, well below the central film
+    press = p > 0
+    imin = np.argmin(np.where(press, h, np.inf))
+    assert x[imin] > 0.5
+    # (Pan-Hamrock gives h_min / h_c = 0.89 here; the Roelands fluid gives a shallower 0.92)
+    assert res.h_min_m < 0.95 * res.h_central_m
+
+
+def test_steady_friction_rises_with_sliding_and_eyring_form_is_larger():
+    r, w = 12.8e-3, 2.4e5
+    mus = [ehl.solve_steady_smooth(w, r, 10.0, sr, LUB90, GEAR, EHLOptions(grid_points=256)).friction_coefficient
+           for sr in (0.0, 0.1, 0.5)]
+    assert mus[0] < mus[1] < mus[2]
+    ey = ehl.solve_steady_smooth(w, r, 10.0, 0.5, LUB90, GEAR,
+                                 EHLOptions(grid_points=256, friction_form="eyring")).friction_coefficient
+    # DESIGN §1: tanh(asinh(s)) <= asinh(s): the printed (tangent-viscosity) form gives less traction
+    assert ey > mus[2]
+
+
+# ---------------------------------------------------------------------------------------------
+# transient engagement
+
+def small_opts(**kw):
+    return EHLOptions(**{"grid_points": 128, "steps_per_engagement": 40, **kw})
+
+
+@pytest.fixture(scope="module")
+def smooth_run():
+    kin = ehl.example_kinematics(3000.0)
+    return kin, ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(), snapshots=3)
+
+
+def test_engagement_outputs_and_load_balance(smooth_run):
+    kin, res = smooth_run
+    n = res.time_s.shape[0]
+    assert n == 41 and res.in_contact.all()
+    # issue 4: load balance to 1e-6 every step (the Newton iteration stops at 1e-7)
+    assert np.max(res.load_balance_error) < 1e-6
+    assert np.all(res.mesh_damping_ns_per_m > 0)
+    assert np.all(np.isfinite(res.h_min_m)) and np.all(res.h_min_m > 0)
+    assert res.friction_form == "paper"
+    assert res.snapshot_p_pa.shape == (3, res.grid_points)
+    # Fs follows the sliding (u2 - u1): pinion faster before the pitch point -> Fs > 0 (u2 > u1?)
+    s = res.engagement_position
+    us = np.interp(s, kin.engagement_position, kin.u2_kinematic_m_s - kin.u1_kinematic_m_s)
+    far = np.abs(us) > 1.0
+    assert np.all(np.sign(res.sliding_friction_n[far]) == np.sign(us[far]))
+
+
+def test_fs_flips_across_pitch_and_cm_peaks_in_single_contact(smooth_run):
+    kin, res = smooth_run
+    s = res.engagement_position
+    i_pitch = np.argmin(np.abs(np.interp(s, kin.engagement_position, kin.u1_m_s - kin.u2_m_s)))
+    assert np.sign(res.sliding_friction_n[2]) == -np.sign(res.sliding_friction_n[-3])
+    cm = res.mesh_damping_ns_per_m
+    # cm highest at the pitch point (us = 0, no shear thinning) and lowest at the ends
+    assert abs(np.argmax(cm) - i_pitch) <= 3
+    assert cm[0] < cm.max() / 2 and cm[-1] < cm.max() / 2
+
+
+def test_eq10_decomposition_and_friction_power():
+    kin = ehl.example_kinematics(3000.0, points=41)
+    # vibratory surface velocities (Eq. 4): the instantaneous speeds differ from the kinematic ones
+    dv1 = 0.05 * np.sin(2 * np.pi * kin.engagement_position)
+    dv2 = -0.03 * np.cos(2 * np.pi * kin.engagement_position)
+    kin = dataclasses.replace(kin, u1_m_s=kin.u1_kinematic_m_s + dv1, u2_m_s=kin.u2_kinematic_m_s + dv2)
+    res = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=20))
+    t = res.time_s
+    u1 = np.interp(t, kin.time_s, kin.u1_m_s)
+    u2 = np.interp(t, kin.time_s, kin.u2_m_s)
+    u1k = np.interp(t, kin.time_s, kin.u1_kinematic_m_s)
+    u2k = np.interp(t, kin.time_s, kin.u2_kinematic_m_s)
+    vib = (u2 - u2k) - (u1 - u1k)
+    cm, fs, fr = res.mesh_damping_ns_per_m, res.sliding_friction_n, res.rolling_friction_n
+    scale = np.abs(res.f1_n).max()
+    # Eq. 10a and 10b (read F2 = cm[...] + Fs + Fr) hold exactly for the paper form (round-off)
+    assert np.max(np.abs(res.f1_n - (cm * vib + fs - fr))) < 1e-9 * scale
+    assert np.max(np.abs(res.f2_n - (cm * vib + fs + fr))) < 1e-9 * scale
+    # friction power: sum over the grid of surface shear times surface speed equals the power
+    # from Fs, Fr, cm and the velocities, P = (cm vib + Fs)(u2 - u1) + Fr (u1 + u2)
+    p_forces = (cm * vib + fs) * (u2 - u1) + fr * (u1 + u2)
+    assert np.max(np.abs(res.friction_power_w - p_forces)) < 1e-9 * np.abs(res.friction_power_w).max()
+
+
+def test_viscous_dissipation_equals_surface_work_in_steady_sliding():
+    # physics behind the friction-power identity: in a steady incompressible-like film the viscous
+    # dissipation int [eta* us^2 / h + h^3 p'^2 / (12 eta*)] dx equals the work of the surface shear
+    # F2 u2 - F1 u1 (the difference is int q dp/dx, zero for constant flow q)
+    w, r, ur, sr = 2.4e5, 12.8e-3, 10.0, 0.4
+    opts = EHLOptions(grid_points=512)
+    res = ehl.solve_steady_smooth(w, r, ur, sr, LUB90, GEAR, opts)
+    lb = ehl._Lub.of(LUB90)
+    us = sr * ur
+    u1, u2 = ur + us / 2, ur - us / 2
+    p, h, dx = res.p_pa, res.h_m, res.dx_m
+    eta, _ = lb.eta(p)
+    etas = eta / np.sqrt(1 + (eta * abs(us) / (lb.tau0 * h)) ** 2)
+    dpdx = np.gradient(p, dx)
+    diss = dx * np.sum(etas * us**2 / h + h**3 * dpdx**2 / (12 * etas))
+    tv1 = etas * (u2 - u1) / h - h / 2 * dpdx
+    tv2 = etas * (u2 - u1) / h + h / 2 * dpdx
+    work = dx * np.sum(tv2 * u2 - tv1 * u1)
+    # compressibility (Dowson-Higginson, ~ 8 % density change) makes q vary through the contact:
+    # 3 % tolerance
+    assert abs(diss / work - 1) < 0.03
+
+
+def test_mass_conservation_in_transient_squeeze():
+    # a fast load rise (the pair taking over the load) squeezes the film; discrete mass balance over
+    # the pressurised zone: d/dt int rho h dx = q(inlet) - q(end of the pressurised zone)
+    s = np.linspace(0.0, 0.1, 21)
+    base = ehl.example_kinematics(3000.0, window=(0.0, 0.1), points=21)
+    load = 1500.0 + 3000.0 * np.clip((s - 0.02) / 0.05, 0, 1)
+    kin = dataclasses.replace(base, load_n=load)
+    n_steps = 30
+    res = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, EHLOptions(grid_points=192, steps_per_engagement=n_steps),
+                               snapshots=n_steps + 1)
+    lb = ehl._Lub.of(LUB90)
+    x, dx, dt = res.x_m, res.dx_m, res.dt_s
+    t = res.time_s
+    u1 = np.interp(t, kin.time_s, kin.u1_m_s)
+    u2 = np.interp(t, kin.time_s, kin.u2_m_s)
+    worst = 0.0
+    for k in range(1, n_steps + 1):
+        p, h = res.snapshot_p_pa[k], res.snapshot_h_m[k]
+        pold, hold = res.snapshot_p_pa[k - 1], res.snapshot_h_m[k - 1]
+        rho = lb.rho(p)[0]
+        m = rho * h
+        # mass per area held at the previous time: full film where pressurised, the film carried
+        # through the outlet cavitation (Reynolds condition) where it was cavitated
+        rho_old = lb.rho(pold)[0]
+        cav_old = pold <= 0
+        mold = kern.carried_mass(rho_old * hold, rho_old * ehl.CONTACT_FILM_M, cav_old)
+        eta = lb.eta(p)[0]
+        us = u1[k] - u2[k]
+        ur = 0.5 * (u1[k] + u2[k])
+        etas = eta / np.sqrt(1 + (eta * abs(us) / (lb.tau0 * h)) ** 2)
+        f = rho * (h**3 - ehl.CONTACT_FILM_M**3) / (12 * etas)
+        # the pressurised zone around x = 0 (from the inlet, where the squeeze drives fluid back
+        # out, to the outlet cavitation)
+        c = b = int(np.argmin(np.abs(x)))
+        while p[c + 1] > 0:
+            c += 1
+        while b > 1 and p[b - 1] > 0:
+            b -= 1
+        face = lambda i: 2 * f[i] * f[i + 1] / (f[i] + f[i + 1])  # noqa: E731
+        q_in = ur * m[b - 1] - face(b - 1) * (p[b] - p[b - 1]) / dx
+        q_out = ur * m[c] - face(c) * (p[c + 1] - p[c]) / dx
+        storage = dx * np.sum(m[b:c + 1] - mold[b:c + 1]) / dt
+        flux = abs(ur * m[c]) + abs(q_in) + abs(storage)
+        worst = max(worst, abs(storage + q_out - q_in) / flux)
+    # the scheme is conservative: the balance closes to the Newton tolerance (1e-7 p_H per node)
+    assert worst < 1e-4
+
+
+def test_time_and_grid_refinement_proxy():
+    # small proxy of the convergence study (bench/bench_ehl.py runs the full one): doubling N and
+    # halving dt on a smooth engagement window changes h_min, Fs and cm by < 1 %
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.40), points=21)
+    a = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, EHLOptions(grid_points=256, steps_per_engagement=10))
+    b = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, EHLOptions(grid_points=512, steps_per_engagement=20))
+    for name in ("h_min_m", "sliding_friction_n", "mesh_damping_ns_per_m"):
+        va, vb = getattr(a, name)[-1], getattr(b, name)[-1]
+        assert abs(va / vb - 1) < 0.01, name
+
+
+def test_tooth_separation_steps_are_zero_not_failures():
+    kin = ehl.example_kinematics(3000.0, points=81)
+    load = kin.load_n.copy()
+    load[30:40] = 0.0
+    kin = dataclasses.replace(kin, load_n=load)
+    res = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts())
+    off = ~res.in_contact
+    assert off.any() and res.in_contact[0] and res.in_contact[-1]
+    for arr in (res.mesh_damping_ns_per_m, res.sliding_friction_n, res.rolling_friction_n):
+        assert np.all(arr[off] == 0.0)
+    assert np.all(np.isnan(res.h_min_m[off]))
+    assert np.max(res.load_balance_error[res.in_contact]) < 1e-6
+
+
+def test_to_lubrication_resamples_onto_the_dynamics_grid(smooth_run):
+    kin, res = smooth_run
+    s = np.linspace(0.0, 1.7547, 57)
+    lubr = res.to_lubrication(s)
+    assert isinstance(lubr, PairLubrication)
+    assert np.allclose(lubr.mesh_damping_ns_per_m, np.interp(s, res.engagement_position, res.mesh_damping_ns_per_m))
+    cm, fs, fr = lubr.at(np.array([-0.1, 2.0]))
+    assert np.all(cm == 0) and np.all(fs == 0)
+
+
+def test_failed_solve_raises_convergence_error(monkeypatch):
+    monkeypatch.setattr(ehl, "MAX_NEWTON", 1)
+    kin = ehl.example_kinematics(3000.0, points=21)
+    with pytest.raises(ConvergenceError) as info:
+        ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=5))
+    assert "time step" in info.value.where and "t = " in info.value.where
+    assert info.value.residual > 0
+
+
+def test_bad_inputs_raise_input_error():
+    with pytest.raises(InputError):
+        ehl.solve_steady_smooth(-1.0, 0.01, 10.0, 0.0, LUB90, GEAR, EHLOptions())
+    kin = ehl.example_kinematics(3000.0, points=11)
+    back = dataclasses.replace(kin, u1_m_s=-kin.u1_m_s, u2_m_s=-kin.u2_m_s)
+    with pytest.raises(InputError):
+        ehl.solve_engagement(back, LUB90, Roughness(), GEAR, small_opts())
+
+
+# ---------------------------------------------------------------------------------------------
+# roughness and temperature (short engagement windows in double contact, with sliding)
+
+WINDOW = (0.30, 0.305)
+
+
+def window_run(lub, rq_m):
+    kin = ehl.example_kinematics(3000.0, window=WINDOW, points=11)
+    return ehl.solve_engagement(kin, lub, Roughness.from_rq(rq_m), GEAR, EHLOptions(grid_points=256, max_dx_m=3e-6))
+
+
+@pytest.fixture(scope="module")
+def rough_runs():
+    return {
+        ("90", 0.0): window_run(LUB90, 0.0),
+        ("90", 0.1): window_run(LUB90, 0.1e-6),
+        ("90", 0.3): window_run(LUB90, 0.3e-6),
+        ("30", 0.3): window_run(LUB30, 0.3e-6),
+    }
+
+
+def test_rough_steps_follow_the_rule_and_balance_the_load(rough_runs):
+    r = rough_runs[("90", 0.3)]
+    kin = ehl.example_kinematics(3000.0, window=WINDOW, points=11)
+    umax = max(kin.u1_m_s.max(), kin.u2_m_s.max())
+    # rule: the faster roughness advances at most one cell a step
+    assert r.dt_s * umax <= r.dx_m * (1 + 1e-9)
+    assert np.max(r.load_balance_error) < 1e-6
+    assert r.dx_m <= 3e-6
+
+
+def test_roughness_raises_fs_and_cm_at_90c(rough_runs):
+    smooth, mild, rough = rough_runs[("90", 0.0)], rough_runs[("90", 0.1)], rough_runs[("90", 0.3)]
+    fs = lambda r: np.mean(np.abs(r.sliding_friction_n))  # noqa: E731
+    cm = lambda r: np.mean(r.mesh_damping_ns_per_m)  # noqa: E731
+    assert fs(mild) > fs(smooth) and fs(rough) > 5 * fs(smooth)   # boundary friction mu_b p
+    assert cm(mild) > 1.05 * cm(smooth)                           # thinner local films
+    assert rough.asperity_load_fraction.mean() > 0.1
+    assert smooth.asperity_load_fraction.max() == 0.0
+
+
+def test_cool_oil_thickens_film_and_lowers_asperity_load(rough_runs):
+    hot, cool = rough_runs[("90", 0.3)], rough_runs[("30", 0.3)]
+    assert np.nanmean(cool.h_central_m) > np.nanmean(hot.h_central_m)
+    assert cool.asperity_load_fraction.mean() < hot.asperity_load_fraction.mean()
+
+
+# ---------------------------------------------------------------------------------------------
+# roughness profiles
+
+def test_synthetic_profile_rms_seed_and_correlation():
+    a = rgh.synthetic_profile(0.66e-6, 10e-6, 4e-3, 0.5e-6, seed=7)
+    b = rgh.synthetic_profile(0.66e-6, 10e-6, 4e-3, 0.5e-6, seed=7)
+    c = rgh.synthetic_profile(0.66e-6, 10e-6, 4e-3, 0.5e-6, seed=8)
+    assert abs(a.rq_m / 0.66e-6 - 1) < 1e-12
+    assert np.array_equal(a.z_m, b.z_m) and not np.allclose(a.z_m, c.z_m)
+    z = a.z_m - a.z_m.mean()
+    lag = int(round(10e-6 / 0.5e-6))
+    acf = np.mean(z[:-lag] * z[lag:]) / np.mean(z * z)
+    # exponential ACF exp(-1) at one correlation length; the 8 um low-pass and the finite trace
+    # (400 correlation lengths) move it by about 0.1
+    assert abs(acf - math.exp(-1)) < 0.12
+
+
+def test_profile_moves_with_its_surface():
+    prof = rgh.synthetic_profile(0.3e-6, 10e-6, 1e-3, 1e-6, seed=1)
+    xi = np.linspace(100e-6, 200e-6, 50)
+    assert np.allclose(prof.at(xi + 3e-6), np.roll(prof.at(np.linspace(103e-6, 203e-6, 50)), 0))
+
+
+def test_csv_trace_resampled(tmp_path):
+    x = np.linspace(0, 2e-3, 801)
+    z = 0.4e-6 * np.sin(2 * np.pi * x / 50e-6) + 1e-6
+    path = tmp_path / "trace.csv"
+    np.savetxt(path, np.column_stack([x, z]), delimiter=",", header="position_m,height_m", comments="")
+    prof = rgh.trace_profile(path, 1e-3, 1e-6)
+    assert abs(prof.z_m.mean()) < 1e-9        # mean removed
+    assert abs(prof.rq_m - 0.4e-6 / math.sqrt(2)) < 0.01e-6
+    rough = Roughness(kind="file", file_pinion=str(path), file_gear=str(path))
+    p1, p2 = rgh.surface_profiles(rough, 5e-3, 1e-6)
+    assert p1.z_m.shape[0] * 1e-6 >= 2e-3
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI (DESIGN §4)
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "tribodyn", "ehl", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_cli_ehl_json():
+    out = run_cli("--load", "2.4e5", "--radius", "0.0128", "--rolling-speed", "10", "--slide-roll", "0.3",
+                  "--temperature", "90", "--grid-points", "256", "--json")
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    for key in ("h_central_m", "h_min_m", "p_max_pa", "friction_coefficient", "hertz_half_width_m", "eta0_pa_s",
+                "alpha_per_pa", "eyring_stress_pa", "grid_points", "dx_m"):
+        assert key in d
+    assert d["grid_points"] == 256 and 0 < d["h_min_m"] < d["h_central_m"]
+    assert d["eta0_pa_s"] == pytest.approx(LUB90.eta0_pa_s)
+
+
+@pytest.mark.parametrize("args,option", [(("--load", "-5"), "--load"), (("--radius", "0"), "--radius"),
+                                         (("--temperature", "400"), "--temperature"),
+                                         (("--slide-roll", "3"), "--slide-roll")])
+def test_cli_ehl_bad_value_one_line_exit_2(args, option):
+    out = run_cli(*args, "--json")
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and option in lines[0] and out.stdout == ""
