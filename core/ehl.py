@@ -69,6 +69,9 @@ SMOOTH_STEPS_PER_PERIOD = 150    # time steps per mesh period of a smooth engage
 TOL_DP = 1e-7                    # Newton: max |dp| / p_H
 TOL_LOAD = 1e-7                  # Newton: |dx sum p - w| / w
 MAX_NEWTON = 100
+REFACTOR_ON_SET_CHANGE = True     # a change of the cavitated set forces a new LU (faster overall than chord steps)
+TOL_CAV = 1e-4                   # complementarity: a held node may want at most 1e-4 p_H
+MAX_RELEASES = 6                 # rounds of releasing wrongly held nodes before giving up
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
@@ -323,6 +326,7 @@ class _Solver:
         stalled = False
         mx = eload = math.inf
         frozen = False
+        releases = 0
         cap = MAX_STEP
         fixed = (p <= 0.0) if cav is None else cav.copy()
         fixed[0] = fixed[-1] = True
@@ -341,7 +345,7 @@ class _Solver:
                     R = _residual(p, F, st, dx)
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
-            fresh = self.lu is None or stalled or not np.array_equal(fixed, self.fixed)
+            fresh = self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not np.array_equal(fixed, self.fixed))
             if fresh:
                 self._factor(p, F, st, fixed)
             res = -np.concatenate([R, [eload]])
@@ -385,7 +389,20 @@ class _Solver:
             if mx * lam < TOL_DP and mx < 10 * TOL_DP and eload < TOL_LOAD:
                 F = _fields(p, h0, st, grid, lb, fixed)
                 self.n_fft += 1
-                return p, h0, F, it + 1, mx, eload
+                # complementarity check: a node held at p = 0 must not want a positive pressure
+                Rc = _residual(p, F, st, dx)
+                jd = np.abs(_diag(p, F, st, dx, grid.kern[0]))
+                viol = fixed & (Rc / jd > TOL_CAV * ps)
+                viol[0] = viol[-1] = False
+                if not viol.any():
+                    return p, h0, F, it + 1, mx, eload
+                if releases >= MAX_RELEASES:
+                    raise ConvergenceError(where, float((Rc / jd)[viol].max() / ps),
+                                           f"{int(viol.sum())} cavitated nodes violate p >= 0, R <= 0")
+                releases += 1
+                fixed = fixed & ~viol
+                last_dp = math.inf
+                continue
             stalled = (not fresh) and mx > 0.25 * last_dp   # the reused Jacobian contracts too slowly
             last_dp = mx
         raise ConvergenceError(where, mx, f"Newton did not converge in {max_iter} iterations; load error {eload:.2e}")

@@ -348,16 +348,39 @@ def test_roughness_raises_fs_and_cm_at_90c(rough_runs):
     smooth, mild, rough = rough_runs[("90", 0.0)], rough_runs[("90", 0.1)], rough_runs[("90", 0.3)]
     fs = lambda r: np.mean(np.abs(r.sliding_friction_n))  # noqa: E731
     cm = lambda r: np.mean(r.mesh_damping_ns_per_m)  # noqa: E731
-    assert fs(mild) > fs(smooth) and fs(rough) > 5 * fs(smooth)   # boundary friction mu_b p
-    assert cm(mild) > 1.05 * cm(smooth)                           # thinner local films
-    assert rough.asperity_load_fraction.mean() > 0.1
+    # the asperities thin the local film (micro-EHL): more viscous shear and damping. Measured
+    # (N = 256): +40 % for cm and Fs at Rq 0.3 um, +15-40 % at 0.1 um; asserted: 5 % and 20 %
+    assert fs(mild) > 1.05 * fs(smooth) and cm(mild) > 1.05 * cm(smooth)
+    assert fs(rough) > 1.2 * fs(smooth) and cm(rough) > 1.2 * cm(smooth)
+    assert np.nanmin(rough.h_min_m) < 0.3 * np.nanmin(smooth.h_min_m)
+    assert rough.p_max_pa.max() > 5 * smooth.p_max_pa.max()
     assert smooth.asperity_load_fraction.max() == 0.0
 
 
 def test_cool_oil_thickens_film_and_lowers_asperity_load(rough_runs):
     hot, cool = rough_runs[("90", 0.3)], rough_runs[("30", 0.3)]
     assert np.nanmean(cool.h_central_m) > np.nanmean(hot.h_central_m)
-    assert cool.asperity_load_fraction.mean() < hot.asperity_load_fraction.mean()
+    assert np.nanmin(cool.h_min_m) > 3 * np.nanmin(hot.h_min_m)
+    # asperity interaction: the peak (asperity) pressure falls with the thicker film. The asperity
+    # load fraction (nodes with h <= CONTACT_FILM_M) is 0 for both here: the elastic micro-EHL film
+    # at the asperities stays above the 5 nm contact film (see the report); it must not rise.
+    assert cool.p_max_pa.max() < 0.5 * hot.p_max_pa.max()
+    assert cool.asperity_load_fraction.mean() <= hot.asperity_load_fraction.mean()
+
+
+def test_contact_nodes_carry_the_load_in_the_dry_limit():
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
+    slow = dataclasses.replace(kin, u1_m_s=kin.u1_m_s * 1e-3, u2_m_s=kin.u2_m_s * 1e-3,
+                               u1_kinematic_m_s=kin.u1_kinematic_m_s * 1e-3, u2_kinematic_m_s=kin.u2_kinematic_m_s * 1e-3)
+    res = ehl.solve_engagement(slow, LUB90, Roughness(), GEAR, EHLOptions(grid_points=256, steps_per_engagement=4))
+    # ur ~ 1 cm/s, steady start: the gap closes to the contact film over much of the contact and
+    # boundary friction mu_b p there dominates Fs (the transient steps that follow keep a squeeze
+    # film, the load fraction drops: the film cannot drain in 10 us)
+    ale = res.asperity_load_fraction[0]
+    assert ale > 0.3
+    w = float(np.interp(res.time_s[0], slow.time_s, slow.load_n))
+    assert abs(abs(res.sliding_friction_n[0]) / (LUB90.boundary_friction * w * ale) - 1) < 0.1
+    assert np.all(res.asperity_load_fraction[1:] < ale)
 
 
 # ---------------------------------------------------------------------------------------------
