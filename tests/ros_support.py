@@ -47,3 +47,47 @@ def start(cmd, env, cwd=ROOT):
 
 def have_tcpdump() -> bool:
     return shutil.which("tcpdump") is not None
+
+
+def core_fingerprint() -> str:
+    """sha256 of tribodyn.core's sources. The ROS-vs-in-process checks compare it before and
+    after: in a working tree that others edit live, a change of core/ during a test makes the
+    comparison meaningless, and the test says so instead of failing on a different number."""
+    import hashlib
+    h = hashlib.sha256()
+    for p in sorted((ROOT / "core").glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def require_same_core(before: str):
+    if core_fingerprint() != before:
+        pytest.skip("core/ sources changed while this test ran (live edits in the working tree): "
+                    "ROS and in-process results come from different code")
+
+
+_REFERENCE_CODE = """
+import json, sys
+from tribodyn.core.config import load_config
+from tribodyn.core.coupling import solve_coupled
+r = solve_coupled(load_config(None, json.loads(sys.argv[1])))
+d = r.dynamics
+out = {"summary": r.summary(),
+       "arrays": {k: list(map(float, getattr(d, k))) for k in
+                  ("cycle_position", "dte_m", "fbx1_n", "fby1_n", "fbx2_n", "fby2_n", "mesh_force_n")},
+       "pair_sliding_friction_n": [list(map(float, row)) for row in r.pairs.sliding_friction_n]}
+print(json.dumps(out))
+"""
+
+
+def reference_solution(overrides: dict, fingerprint: str) -> dict:
+    """The in-process solve_coupled of the current sources, in a fresh interpreter (no ROS), so it
+    runs the same code the nodes loaded; skips (saying why) if core/ changed meanwhile."""
+    import json
+    p = subprocess.run([PY, "-c", _REFERENCE_CODE, json.dumps(overrides)], capture_output=True, text=True,
+                       timeout=600, cwd=ROOT)
+    require_same_core(fingerprint)
+    if p.returncode != 0:
+        raise AssertionError(f"in-process reference failed:\n{p.stderr[-3000:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])

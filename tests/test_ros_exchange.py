@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_support import PY, ROOT, require_netns, ros_env, run, start
+from ros_support import PY, ROOT, core_fingerprint, reference_solution, require_netns, ros_env, run, start
 
 pytestmark = pytest.mark.ros
 
@@ -26,10 +26,8 @@ def _overrides():
     return ["-p", "overrides:=[" + ",".join(SMALL) + "]"]
 
 
-def _reference():
-    from tribodyn.core.config import load_config
-    from tribodyn.core.coupling import solve_coupled
-    return solve_coupled(load_config(None, {k: int(v) for k, v in (s.split("=") for s in SMALL)})).summary()
+def _reference(fp: str):
+    return reference_solution({k: int(v) for k, v in (s.split("=") for s in SMALL)}, fp)["summary"]
 
 
 def _listen(env, out, topics, max_s=300, idle_s=300.0):
@@ -47,6 +45,7 @@ def _stop(p, after_s=1.0):
 
 def test_dynamics_node_rejects_bad_replies_and_re_requests(tmp_path):
     require_netns()
+    fp = core_fingerprint()
     env = ros_env(tmp_path)
     out = tmp_path / "diag.json"
     lst = _listen(env, out, ["/diagnostics", "/tribodyn/solution"])
@@ -61,13 +60,17 @@ def test_dynamics_node_rejects_bad_replies_and_re_requests(tmp_path):
         peer.communicate(timeout=30)
         _stop(lst)
     got = json.loads(out.read_text())
-    text = "\n".join(got["/diagnostics"]["text"])
-    for expected in ("/tribodyn/dynamics: rejected malformed reply", "/tribodyn/dynamics: rejected stale reply (iteration",
-                     "/tribodyn/dynamics: rejected stale reply (another run)", "/tribodyn/dynamics: rejected duplicate reply",
-                     "/tribodyn/dynamics: no reply within 1.5 s: re-requesting"):
+    # every /diagnostics status is also logged by the node (its log has no discovery race)
+    text = p.stderr
+    for expected in ("[tribodyn.dynamics]: rejected malformed reply", "[tribodyn.dynamics]: rejected stale reply (iteration",
+                     "[tribodyn.dynamics]: rejected stale reply (another run)",
+                     "[tribodyn.dynamics]: rejected duplicate reply",
+                     "[tribodyn.dynamics]: no reply within 1.5 s: re-requesting"):
         assert expected in text, f"missing diagnostic {expected!r} in:\n{text}"
+    diag = "\n".join(got["/diagnostics"]["text"])
+    assert "/tribodyn/dynamics: rejected duplicate reply" in diag, diag    # and it went out on /diagnostics
     sol = json.loads(got["/tribodyn/solution"]["text"][-1])
-    ref = _reference()
+    ref = _reference(fp)
     assert sol["converged"] and sol["iterations"] == ref["iterations"]
     np.testing.assert_allclose(sol["residual_history"], ref["residual_history"], rtol=1e-9)
     np.testing.assert_allclose(sol["dte_rms_m"], ref["dte_rms_m"], rtol=1e-12)
@@ -83,19 +86,21 @@ def test_ehl_node_rejects_bad_requests_and_answers_re_requests_from_cache(tmp_pa
         p = run([PY, PEER, "bad_dynamics", "120"], env, timeout=200)
     finally:
         ehl.send_signal(signal.SIGINT)
-        ehl.communicate(timeout=30)
+        _, ehl_log = ehl.communicate(timeout=30)
         _stop(lst)
     replies = [json.loads(ln) for ln in p.stdout.splitlines() if ln.startswith("{")]
     assert [(r["iteration"], r["attempt"], r["status"]) for r in replies] == [(2, 0, 0), (2, 1, 0)], replies
     assert replies[0]["cm"] == replies[1]["cm"] and replies[0]["n"] > 1
-    text = "\n".join(json.loads(out.read_text())["/diagnostics"]["text"])
-    for expected in ("/tribodyn/ehl: rejected malformed request: config_digest", "/tribodyn/ehl: rejected duplicate request",
-                     "/tribodyn/ehl: rejected stale request", "/tribodyn/ehl: re-request answered from cache"):
-        assert expected in text, f"missing diagnostic {expected!r} in:\n{text}"
+    for expected in ("[tribodyn.ehl]: rejected malformed request: config_digest", "[tribodyn.ehl]: rejected duplicate request",
+                     "[tribodyn.ehl]: rejected stale request", "[tribodyn.ehl]: re-request answered from cache"):
+        assert expected in ehl_log, f"missing diagnostic {expected!r} in:\n{ehl_log}"
+    diag = "\n".join(json.loads(out.read_text())["/diagnostics"]["text"])
+    assert "/tribodyn/ehl: re-request answered from cache" in diag, diag     # and it went out on /diagnostics
 
 
 def test_supervisor_restarts_a_killed_ehl_node_and_the_run_converges(tmp_path):
     require_netns()
+    fp = core_fingerprint()
     from tribodyn.ros_nodes.supervisor import NodeSpec, Supervisor
     env = ros_env(tmp_path)
     specs = [NodeSpec("ehl", "tribodyn.ros_nodes.ehl_node", []),
@@ -122,7 +127,7 @@ def test_supervisor_restarts_a_killed_ehl_node_and_the_run_converges(tmp_path):
     assert sup.children["ehl"].restarts == 1, (logs / "ehl.log").read_text()
     assert sup.children["dynamics"].exited == 0, dyn_log
     assert "solution published" in dyn_log and "'converged': True" in dyn_log, dyn_log
-    ref = _reference()
+    ref = _reference(fp)
     assert f"'dte_rms_m': '{ref['dte_rms_m']!r}'" in dyn_log, dyn_log
     assert codes["ehl"] == 0
 

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_support import LEAK_CHECK, PY, ROOT, have_tcpdump, require_netns, ros_env, run, start
+from ros_support import (LEAK_CHECK, PY, ROOT, core_fingerprint, have_tcpdump, reference_solution, require_netns,
+                          ros_env, run, start)
 
 pytestmark = pytest.mark.ros
 
@@ -61,6 +62,7 @@ def _decode(path: Path):
 @pytest.fixture(scope="module")
 def up_run(tmp_path_factory):
     require_netns()
+    fp = core_fingerprint()
     tmp = tmp_path_factory.mktemp("up")
     env = ros_env(tmp)
     listen_out = tmp / "listener.json"
@@ -73,7 +75,7 @@ def up_run(tmp_path_factory):
     assert p.returncode == 0, p.stdout + p.stderr
     out = json.loads(p.stdout.strip().splitlines()[-1])
     return {"tmp": tmp, "out": out, "stderr": p.stderr, "listener": json.loads(listen_out.read_text()),
-            "mcap": tmp / "run.mcap", "rrd": tmp / "run.rrd", "env": env}
+            "mcap": tmp / "run.mcap", "rrd": tmp / "run.rrd", "env": env, "core": fp}
 
 
 def test_up_converges_streams_and_records(up_run):
@@ -91,9 +93,8 @@ def test_up_converges_streams_and_records(up_run):
 
 def test_ros_result_equals_in_process(up_run):
     """Same residual history and rms as tribodyn.core.coupling.solve_coupled, to round-off."""
-    from tribodyn.core.coupling import solve_coupled
-    ref = solve_coupled(_small_config())
-    s = ref.summary()
+    ref = reference_solution({k: int(v) for k, v in (s.split("=") for s in SMALL)}, up_run["core"])
+    s = ref["summary"]
     out = up_run["out"]
     assert out["iterations"] == s["iterations"]
     np.testing.assert_allclose(out["residual_history"], s["residual_history"], rtol=1e-9, atol=0)
@@ -103,12 +104,11 @@ def test_ros_result_equals_in_process(up_run):
     _, msgs = _decode(up_run["mcap"])
     sol = [d for t, _, _, d in msgs if t == "/tribodyn/solution"]
     assert len(sol) == 1
-    d = ref.dynamics
-    for name in ("cycle_position", "dte_m", "fbx1_n", "fby1_n", "fbx2_n", "fby2_n", "mesh_force_n"):
-        a, b = np.asarray(getattr(sol[0], name)), np.asarray(getattr(d, name))
+    for name, b in ref["arrays"].items():
+        a, b = np.asarray(getattr(sol[0], name)), np.asarray(b)
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)), err_msg=name)
     np.testing.assert_allclose(np.asarray(sol[0].pair_sliding_friction_n).reshape(sol[0].pairs, -1),
-                               ref.pairs.sliding_friction_n, rtol=1e-12, atol=1e-12)
+                               np.asarray(ref["pair_sliding_friction_n"]), rtol=1e-12, atol=1e-12)
 
 
 def test_separate_subscriber_receives_the_sensor_topics(up_run):
@@ -152,7 +152,7 @@ def test_mcap_decodes_with_mcap_ros2_and_holds_every_topic(up_run):
     assert all(ci.compression == "zstd" for ci in summary.chunk_indexes)
     # every decoded message is complete; the exchange alternates request / reply per iteration
     reqs = [d for t, _, _, d in msgs if t == "/tribodyn/engagement_request"]
-    reps = [d for t, _, _, d in msgs if t == "/tribodyn/engagement_reply"]
+    reps = [d for t, _, _, d in msgs if t == "/tribodyn/engagement_reply" and d.status != 2]   # not heartbeats
     assert [r.iteration for r in reqs] == list(range(1, up_run["out"]["iterations"] + 1))
     assert [r.iteration for r in reps] == [r.iteration for r in reqs]
     assert all(len(r.load_n) == len(r.engagement_position) > 1 for r in reqs)
