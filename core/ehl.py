@@ -16,19 +16,28 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   (Liu, Wang & Liu 2000; 2N zero padding; kernel FFT computed once per grid).
 - Reynolds (Eq. 5a) in flux form, unified with the reduced equation (5b) as in Hu & Zhu (2000):
       d/dx(f dp/dx) - ur d(rho h)/dx - d(rho h)/dt = 0,
-  f = rho h^3 / (12 eta*) = rho h^3 cosh(tau_m/tau0) / (12 eta), eta* = eta / sqrt(1 + (eta us / (tau0 h))^2),
-  f = 0 at contact nodes (h <= CONTACT_FILM_M): there the same discrete equation reduces to
-  ur d(rho h)/dx + d(rho h)/dt = 0 and the pressure follows from the elastic coupling h(p).
-  Discretisation: central second differences with mid-point f, first-order upwind wedge,
-  backward-Euler squeeze term (rho h)^n - (rho h)^(n-1) at fixed x.
-  Cavitation: p >= 0 by complementarity (a node with p = 0 and a non-positive residual is fixed at
-  p = 0, i.e. the Reynolds / Swift-Stieber condition).
-- Solution of each time step: Newton on (p, h0) with the exact Jacobian of the discrete system
-  J = A_p + A_h K (A_p, A_h tridiagonal: d residual / d p at fixed h and d residual / d h; K dense,
-  symmetric Toeplitz), bordered by the load balance dx sum p = W_T / b; the LU factorisation of J
-  is reused across iterations and time steps while the iteration contracts fast enough (chord /
-  modified Newton), refactorised otherwise. Convergence: max |dp| < 1e-7 p_H, load error < 1e-7,
-  else ConvergenceError (time step, residual).
+  f = rho (h^3 - h_c^3) / (12 eta*) (= rho h^3 cosh(tau_m/tau0) / (12 eta) for h >> h_c),
+  eta* = eta / cosh(tau_m/tau0) = eta / sqrt(1 + (eta us / (tau0 h))^2); f vanishes continuously at
+  the contact film h_c = CONTACT_FILM_M and is 0 below it (asperity contact nodes): there the same
+  discrete equation reduces to ur d(rho h)/dx + d(rho h)/dt = 0 and the pressure follows from the
+  elastic coupling h(p). Discretisation: central second differences with harmonic-mean face
+  coefficients (no pressure flow through a closed gap), first-order upwind wedge, backward-Euler
+  squeeze term at fixed x. Cavitation: Reynolds / Swift-Stieber condition p >= 0 as a
+  complementarity problem (p >= 0, R <= 0, p R = 0); through a cavitated stretch the flow carries
+  the mass that left the last full-film node (min with the local gap, never below rho h_c: a
+  mass-conserving simplification in the spirit of JFO, core/ehl_kernels.carried_mass), so
+  asperities in the outlet and squeeze films are fed consistently.
+- Solution of each time step: semi-smooth Newton on (p, h0) with the exact Jacobian of the
+  discrete system J = A_p + A_h K (A_p, A_h tridiagonal: d R / d p at fixed h and d R / d h; K the
+  dense symmetric Toeplitz influence matrix), bordered by the load balance dx sum p = W_T / b
+  (so h0(t) is an unknown of the same system); dense LU (reused across iterations and steps while
+  it contracts, chord steps), backtracking line search on the scaled residual, a step cap of
+  MAX_STEP p_H; after FREEZE_AFTER iterations the cavitated set may only grow (no cycling) and at
+  convergence it is checked (no held node may want p > TOL_CAV p_H; wrongly held nodes are
+  released). A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated).
+  Convergence: max |dp| < 1e-7 p_H and load error < 1e-7, else ConvergenceError (time step, residual).
+- Start of contact: steady solution (speed continuation if needed), then the roughness faded in
+  over ROUGH_RAMP pseudo-steps of the rule time step.
 - Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
   cell a step); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the load, radii and speeds change).
   options.steps_per_engagement > 0 overrides both.
@@ -54,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.fft as sfft
 import scipy.linalg as sla
+import scipy.sparse.linalg as spla
 
 from . import ehl_kernels as kern
 from . import hertz
@@ -72,6 +82,9 @@ MAX_NEWTON = 100
 REFACTOR_ON_SET_CHANGE = True     # a change of the cavitated set forces a new LU (faster overall than chord steps)
 TOL_CAV = 1e-4                   # complementarity: a held node may want at most 1e-4 p_H
 MAX_RELEASES = 6                 # rounds of releasing wrongly held nodes before giving up
+KRYLOV = False                   # True: Newton steps by GMRES preconditioned with a reused LU (tried: slower here)
+KRYLOV_RTOL = 1e-8
+KRYLOV_MAX = 20                  # GMRES iterations before the LU is refreshed
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
@@ -303,6 +316,7 @@ class _Solver:
         self.row_scale = None
         self.fixed = None
         self.n_factor = 0
+        self.n_krylov = 0
         self.n_iter = 0
         self.n_fft = 0
 
@@ -316,6 +330,42 @@ class _Solver:
         self.fixed = fixed.copy()
         self.n_factor += 1
 
+    def _krylov(self, p, F, st, fixed, rhs):
+        """GMRES on the current (matrix-free) Jacobian, preconditioned by the reused LU.
+        Returns the scaled correction or None when GMRES does not reach KRYLOV_RTOL."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ap, ah = _bands(p, F, st, dx, fixed)
+        rs, ps, hs = self.row_scale, self.p_scale, self.h_scale
+        lu = self.lu
+        w = st.w
+
+        def band(a, x):
+            y = a[1] * x
+            y[1:] += a[0][1:] * x[:-1]
+            y[:-1] += a[2][:-1] * x[1:]
+            return y
+
+        def mv(v):
+            dp = v[:n] * ps
+            dh = grid.deflect(dp) + v[n] * hs
+            y = np.empty(n + 1)
+            y[:n] = band(ap, dp) + band(ah, dh)
+            y[n] = dx / w * dp.sum()
+            return y * rs
+
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        A = spla.LinearOperator((n + 1, n + 1), matvec=mv, dtype=float)
+        M = spla.LinearOperator((n + 1, n + 1), matvec=lambda r: sla.lu_solve(lu, r, check_finite=False), dtype=float)
+        d, info = spla.gmres(A, rhs * rs, rtol=KRYLOV_RTOL, restart=KRYLOV_MAX, maxiter=1, M=M, callback=cb,
+                             callback_type="pr_norm")
+        self.n_krylov += count[0]
+        self.n_fft += count[0]
+        return d if info == 0 else None
+
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
               cav=None):
         grid, lb = self.grid, self.lb
@@ -327,6 +377,7 @@ class _Solver:
         mx = eload = math.inf
         frozen = False
         releases = 0
+        released = np.zeros(n, dtype=bool)
         cap = MAX_STEP
         fixed = (p <= 0.0) if cav is None else cav.copy()
         fixed[0] = fixed[-1] = True
@@ -345,13 +396,21 @@ class _Solver:
                     R = _residual(p, F, st, dx)
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
-            fresh = self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not np.array_equal(fixed, self.fixed))
+            fresh = self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not KRYLOV
+                                                   and not np.array_equal(fixed, self.fixed))
             if fresh:
                 self._factor(p, F, st, fixed)
             res = -np.concatenate([R, [eload]])
-            d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
+            d = None
+            if not fresh and KRYLOV:
+                d = self._krylov(p, F, st, fixed, res)
+                if d is None:            # the old LU no longer preconditions well enough
+                    self._factor(p, F, st, fixed)
+                    fresh = True
+            if d is None:
+                d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
             mx = np.abs(d[:n]).max()
-            if not fresh and mx > 0.5 * last_dp:
+            if not fresh and not KRYLOV and mx > 0.5 * last_dp:
                 # the reused Jacobian does not contract: refactor at this iterate and redo the step
                 self._factor(p, F, st, fixed)
                 fresh = True
@@ -392,18 +451,19 @@ class _Solver:
                 # complementarity check: a node held at p = 0 must not want a positive pressure
                 Rc = _residual(p, F, st, dx)
                 jd = np.abs(_diag(p, F, st, dx, grid.kern[0]))
-                viol = fixed & (Rc / jd > TOL_CAV * ps)
-                viol[0] = viol[-1] = False
+                viol = fixed & (Rc / jd > TOL_CAV * ps) & ~released
+                viol[0] = viol[-1] = False      # a node released once and held again is degenerate (p = 0, R = 0)
                 if not viol.any():
                     return p, h0, F, it + 1, mx, eload
                 if releases >= MAX_RELEASES:
                     raise ConvergenceError(where, float((Rc / jd)[viol].max() / ps),
                                            f"{int(viol.sum())} cavitated nodes violate p >= 0, R <= 0")
                 releases += 1
+                released |= viol
                 fixed = fixed & ~viol
                 last_dp = math.inf
                 continue
-            stalled = (not fresh) and mx > 0.25 * last_dp   # the reused Jacobian contracts too slowly
+            stalled = (not fresh) and not KRYLOV and mx > 0.25 * last_dp   # the reused Jacobian contracts too slowly
             last_dp = mx
         raise ConvergenceError(where, mx, f"Newton did not converge in {max_iter} iterations; load error {eload:.2e}")
 
@@ -586,6 +646,28 @@ def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions)
     return t0 + np.linspace(0.0, T, n + 1)
 
 
+def _ramp_roughness(solver, p, h0, F, w, req, u1, u2, rough, dt, where):
+    """Fade the roughness in over ROUGH_RAMP pseudo-steps (a failing pseudo-step is split in 2, 4, ...)."""
+    frac = 0.0
+    j = 0
+    while frac < 1.0:
+        j += 1
+        for depth in range(MAX_SPLIT + 1):
+            inc = 1.0 / ROUGH_RAMP / 2**depth
+            nxt = min(1.0, frac + inc)
+            st = _Step(w, req, u1, u2, rough * nxt, 2**depth / dt, F.carry)
+            try:
+                p1, h01, F1, its, res, eload = solver.solve(p, h0, st, where + f" (roughness ramp to {nxt:.3f})",
+                                                            cav=F.cav)
+                break
+            except ConvergenceError:
+                solver.lu = None
+                if depth == MAX_SPLIT:
+                    raise
+        p, h0, F, frac = p1, h01, F1, nxt
+    return p, h0, F
+
+
 def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughness, gear: GearPair,
                      options: EHLOptions, snapshots: int = 0, progress=None) -> EngagementResult:
     """One transient engagement from SAP to tip (see the module doc for the scheme).
@@ -705,9 +787,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             solver.lu = None
             p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)", MAX_NEWTON_START, MAX_NEWTON_START - 40)
             if profiles is not None:
-                for j in range(1, ROUGH_RAMP + 1):
-                    st = _Step(W[k], REQ[k], U1[k], U2[k], rough * (j / ROUGH_RAMP), 1.0 / dt, F.carry)
-                    p, h0, F, its, res, eload = solver.solve(p, h0, st, where + f" (roughness ramp {j}/{ROUGH_RAMP})")
+                p, h0, F = _ramp_roughness(solver, p, h0, F, W[k], REQ[k], U1[k], U2[k], rough, dt, where)
         else:
             p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav)
             splits[k] = depth
