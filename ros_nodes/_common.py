@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import array
 import importlib
+import math
 import os
 import signal
 import sys
@@ -51,6 +52,11 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=qos_profile_sensor_data.reliability,
                         durability=qos_profile_sensor_data.durability)
+# stream_reliability:=reliable (sensor publisher and recorder): a lossless stream, paced by the
+# readers' acknowledgements; a deep history so a reader that stalls briefly loses nothing
+RELIABLE_STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.VOLATILE)
+STREAM_RELIABILITY = {"best_effort": STREAM_QOS, "reliable": RELIABLE_STREAM_QOS}
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
 DIAG_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -100,6 +106,30 @@ def coupling_module(name: str | None = None):
 
 
 # ---------------------------------------------------------------------------------------------
+# validation of received messages
+
+SOLUTION_SIGNALS = ("fbx1_n", "fby1_n", "fbx2_n", "fby2_n", "dte_m")
+
+
+def check_solution(msg) -> str:
+    """'' if a SolutionSummary's periodic response is usable (streamed, plotted), else why not:
+    a malformed one must neither crash a node nor go out as samples."""
+    fm = float(msg.mesh_frequency_hz)
+    if not math.isfinite(fm) or fm <= 0:
+        return f"mesh_frequency_hz = {fm!r} (allowed: finite, > 0)"
+    tau = nparray(msg.cycle_position)
+    if tau.size < 2 or not np.all(np.isfinite(tau)) or np.any(np.diff(tau) <= 0) or tau[0] < 0 or tau[-1] >= 1:
+        return "cycle_position is not >= 2 finite, increasing positions in [0, 1)"
+    for name in SOLUTION_SIGNALS:
+        a = nparray(getattr(msg, name))
+        if a.shape != tau.shape:
+            return f"{name} has length {a.size}, cycle_position {tau.size}"
+        if not np.all(np.isfinite(a)):
+            return f"{name} holds non-finite values"
+    return ""
+
+
+# ---------------------------------------------------------------------------------------------
 # parameters
 
 def declare(node, name: str, default, description: str, lo=None, hi=None, step=0, read_only=False):
@@ -113,7 +143,32 @@ def declare(node, name: str, default, description: str, lo=None, hi=None, step=0
         else:
             d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=float(step))]
     p = node.declare_parameter(name, default, d)
+    node.__dict__.setdefault("_tribodyn_declared", set()).add(name)
     return p.value
+
+
+def freeze_parameters(node):
+    """Refuse later updates of the parameters declared with `declare`: the nodes read them once,
+    at start-up, so an accepted update would report a change that never takes effect. (Type,
+    range and read-only checks of the descriptors come first and give their own reason.)"""
+    from rcl_interfaces.msg import SetParametersResult
+    frozen = set(node.__dict__.get("_tribodyn_declared", ()))
+
+    def refuse(params):
+        names = [p.name for p in params if p.name in frozen]
+        if names:
+            return SetParametersResult(successful=False, reason=f"{', '.join(names)}: read at start-up only; "
+                                       "restart the node with --ros-args -p NAME:=VALUE")
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(refuse)
+
+
+def stream_qos(value: str) -> QoSProfile:
+    """The QoS of the sensor stream topics for the parameter stream_reliability."""
+    if value not in STREAM_RELIABILITY:
+        from tribodyn.core.errors import InputError
+        raise InputError("stream_reliability", value, "one of " + ", ".join(STREAM_RELIABILITY))
+    return STREAM_RELIABILITY[value]
 
 
 def param_or_none(node, name: str):
@@ -170,6 +225,10 @@ class Stop:
 
 
 def _on_signal(signum, frame):
+    # first signal: stop at the next spin (files closed cleanly); a second one (e.g. the
+    # supervisor's SIGTERM after its SIGINT grace period) interrupts a long callback as well
+    if Stop.requested:
+        raise KeyboardInterrupt
     Stop.requested = True
     Stop.signum = signum
 
@@ -200,12 +259,15 @@ def node_main(factory, args=None, period: float = 0.05) -> int:
                 print(f"{getattr(factory, '__name__', 'node')}: error: {exc}".splitlines()[0], file=sys.stderr)
                 return 2
             raise
+        freeze_parameters(node)
         while not Stop.requested and not getattr(node, "done", False) and rclpy.ok():
             rclpy.spin_once(node, timeout_sec=period)
             step = getattr(node, "step", None)
             if step is not None:
                 step()
         code = int(getattr(node, "exit_code", 0))
+    except KeyboardInterrupt:
+        code = 130
     finally:
         if node is not None:
             close = getattr(node, "close", None)

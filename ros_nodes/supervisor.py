@@ -32,6 +32,8 @@ MODULES = {
     "dynamics": "tribodyn.ros_nodes.dynamics_node",
 }
 DEFAULT_PARAMS = Path(__file__).resolve().parent / "paper_example.yaml"
+# exit codes that end a node for good: done (0), bad parameter (2), coupled loop not converged (3)
+NO_RESTART = (0, 2, 3)
 
 
 @dataclass
@@ -41,6 +43,7 @@ class NodeSpec:
     ros_args: list = field(default_factory=list)   # after --ros-args
     restart: bool = True
     max_restarts: int = 3
+    grace_s: float = 3.0          # after SIGINT, before SIGTERM (a busy node exits on the second signal)
 
 
 @dataclass
@@ -97,7 +100,8 @@ class Supervisor:
             rc = ch.proc.poll()
             if rc is None:
                 continue
-            if self.stopping or rc == 0 or not ch.spec.restart or ch.restarts >= ch.spec.max_restarts:
+            # 2 (bad parameter) and 3 (not converged) are answers, not crashes: a restart repeats them
+            if self.stopping or rc in NO_RESTART or not ch.spec.restart or ch.restarts >= ch.spec.max_restarts:
                 ch.exited = rc
                 ended.append(name)
                 if rc != 0 and not self.stopping:
@@ -114,11 +118,13 @@ class Supervisor:
     def pid(self, name: str) -> int:
         return self.children[name].proc.pid
 
-    def stop(self, names=None, grace_s: float = 10.0) -> dict:
-        """Stop the named nodes (all by default) in reverse start order; return their exit codes."""
+    def stop(self, names=None, grace_s: float | None = None) -> dict:
+        """Stop the named nodes (all by default) in reverse start order; return their exit codes.
+        grace_s (default: each node's own) is the wait between SIGINT and SIGTERM."""
         self.stopping = True
-        order = [s.name for s in reversed(self.specs) if names is None or s.name in names]
-        return {n: self._stop_one(n, grace_s) for n in order if n in self.children}
+        order = [s for s in reversed(self.specs) if names is None or s.name in names]
+        return {s.name: self._stop_one(s.name, s.grace_s if grace_s is None else grace_s)
+                for s in order if s.name in self.children}
 
     def _stop_one(self, name: str, grace_s: float):
         ch = self.children[name]
@@ -168,7 +174,9 @@ def suite_specs(params_file: str | Path | None = None, nodes=SUITE, extra: dict 
             continue
         args = ["--params-file", str(params_file)] if params_file else []
         args += list((extra or {}).get(name, []))
-        specs.append(NodeSpec(name, MODULES[name], args, restart=restart))
+        # the file writers get time to finish their files
+        specs.append(NodeSpec(name, MODULES[name], args, restart=restart,
+                              grace_s=15.0 if name in ("recorder", "rerun_bridge") else 3.0))
     return specs
 
 

@@ -92,7 +92,7 @@ def run(args):
     sup = Supervisor(suite_specs(params), log_dir=work / "logs", echo=say)
     op = cfg.operating
     say(f"tribodyn up: fm = {op.mesh_frequency_hz:g} Hz, T1 = {op.torque_nm:g} N m, {op.temperature_c:g} C, "
-        f"Rq = {cfg.roughness.rq_m * 1e6:g} um; nodes: {', '.join(s.name for s in sup.specs)} (logs: {work / 'logs'})")
+        f"Rq = {cfg.roughness.rq_m * 1e6:g} um; nodes: {', '.join(s.name for s in sup.specs)}")
 
     rc.init([])
     node = rclpy.create_node("up", namespace="tribodyn")
@@ -158,6 +158,9 @@ def run(args):
     except (TimeoutError, RuntimeError) as exc:
         code, error = 1, str(exc)
     finally:
+        import signal
+        signal.signal(signal.SIGINT, signal.SIG_IGN)      # the nodes are stopped in order, whatever comes
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         codes = sup.stop()
         node.destroy_node()
         if rclpy.ok():
@@ -188,6 +191,12 @@ def run(args):
     if error:
         out["error"] = error
         print(f"tribodyn up: error: {error}", file=sys.stderr)
+    if code == 0 and not args.keep_logs:
+        import shutil
+        shutil.rmtree(work, ignore_errors=True)          # node logs are kept when something failed
+        out.pop("logs")
+    elif code != 0:
+        print(f"tribodyn up: node logs in {work / 'logs'}", file=sys.stderr)
     if args.json:
         emit_json(out)
     return code
@@ -210,5 +219,6 @@ def register(sub):
     p.add_argument("--subscribers", type=int, default=0, metavar="N",
                    help="external subscribers of the sensor stream to wait for before streaming (10 s at most)")
     p.add_argument("--timeout", type=float, default=1800.0, metavar="S", help="longest coupled solve [s]")
+    p.add_argument("--keep-logs", action="store_true", help="keep the node logs also after a successful run")
     p.add_argument("--json", action="store_true", help="print one JSON object (progress goes to stderr)")
     p.set_defaults(func=run)
