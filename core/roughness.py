@@ -20,6 +20,9 @@ so that its rms is exactly Rq. Pinion and gear use seeds `seed` and `seed + 1` (
 surfaces, each with rms Rq, so the composite rms is sqrt(2) Rq). Wavelengths below two grid cells
 cannot be represented on the EHL grid (linear interpolation acts as the low-pass).
 
+The synthetic profiles are generated at a fixed spacing SYNTHETIC_SPACING_M = 0.25 um, independent
+of the EHL grid, and sampled onto it by linear interpolation: every grid sees the same surface.
+
 Measured traces (kind = "file"): CSV with two columns position_m, height_m (a header line and '#'
 comments allowed); the mean is removed, the trace is resampled linearly to the requested spacing
 and, if it is shorter than the distance a surface travels through the domain, extended
@@ -37,6 +40,7 @@ from .config import Roughness
 from .errors import InputError
 
 SHORT_CUTOFF_M = 8.0e-6   # ISO 3274 / 16610 lambda_s (pairs with lambda_c = 2.5 mm)
+SYNTHETIC_SPACING_M = 0.25e-6   # synthetic profiles are generated at this spacing (lambda_s / 32)
 
 
 @dataclass(frozen=True)
@@ -128,8 +132,11 @@ def surface_profiles(roughness: Roughness, length_m: float, spacing_m: float) ->
     if roughness.kind == "smooth" or (roughness.kind == "synthetic" and roughness.rq_m <= 0):
         return None
     if roughness.kind == "synthetic":
-        return (synthetic_profile(roughness.rq_m, roughness.correlation_length_m, length_m, spacing_m, roughness.seed),
-                synthetic_profile(roughness.rq_m, roughness.correlation_length_m, length_m, spacing_m,
+        # generated on a fixed fine spacing, whatever the EHL grid: the same surface on every grid
+        # (grid-convergence studies compare like with like); the grid samples it by interpolation
+        sp = SYNTHETIC_SPACING_M
+        return (synthetic_profile(roughness.rq_m, roughness.correlation_length_m, length_m, sp, roughness.seed),
+                synthetic_profile(roughness.rq_m, roughness.correlation_length_m, length_m, sp,
                                   (roughness.seed + 1) % 2**32))
     return (trace_profile(roughness.file_pinion, length_m, spacing_m),
             trace_profile(roughness.file_gear, length_m, spacing_m))
