@@ -27,7 +27,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from mcap.writer import CompressionType, Writer  # noqa: E402
 
-from ._common import TOPICS, declare, message_class, node_main  # noqa: E402
+from ._common import STREAM_QOS, TOPICS, declare, message_class, node_main, stream_qos  # noqa: E402
 from .msgdefs import full_definition, qos_yaml  # noqa: E402
 
 _HIST = {HistoryPolicy.KEEP_LAST: "keep_last", HistoryPolicy.KEEP_ALL: "keep_all"}
@@ -70,6 +70,8 @@ class Recorder(Node):
         topics = declare(self, "topics", [""], "topics to record ('' = every tribodyn topic, /clock, /diagnostics)")
         self.flush_period = declare(self, "flush_period_s", 1.0, "longest time between flushes [s]", 0.05, 1.0)
         chunk = declare(self, "chunk_size", 262144, "MCAP chunk size [bytes]", 1024, 64 * 1024 * 1024)
+        stream = stream_qos(declare(self, "stream_reliability", "best_effort", "QoS the stream topics are read "
+                                    "with: best_effort, or reliable (lossless; matches only reliable publishers)"))
         self.path = Path(out) if out else default_path("mcap")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.stream = open(self.path, "wb")
@@ -88,6 +90,8 @@ class Recorder(Node):
                 self.get_logger().warning(f"unknown topic {topic}: not recorded")
                 continue
             type_name, qos = TOPICS[topic]
+            if qos is STREAM_QOS:
+                qos = stream
             qos = QoSProfile(history=qos.history, depth=max(qos.depth, 256), reliability=qos.reliability,
                              durability=qos.durability)    # a deep reader queue: the recorder must not drop
             self.create_subscription(message_class(type_name), topic,

@@ -9,7 +9,10 @@ SIGINT/SIGTERM.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+import numpy as np
 
 from tribodyn.ros_env import apply_loopback_env
 
@@ -20,9 +23,33 @@ from rclpy.node import Node  # noqa: E402
 
 from tribodyn_msgs.msg import EhlSnapshot, SensorBlock, SolutionSummary  # noqa: E402
 
-from ._common import LATCHED_QOS, SNAPSHOT_QOS, STREAM_QOS, declare, node_main  # noqa: E402
+from ._common import (LATCHED_QOS, SNAPSHOT_QOS, STREAM_QOS, Diagnostics, check_solution, declare,  # noqa: E402
+                      node_main, nparray)
 from .dashboard import Dashboard  # noqa: E402
 from .recorder import default_path  # noqa: E402
+
+
+def _check_snapshot(m) -> str:
+    x, p, h = nparray(m.x_m), nparray(m.pressure_pa), nparray(m.film_m)
+    if x.size < 2 or p.shape != x.shape or h.shape != x.shape:
+        return f"x_m, pressure_pa, film_m have lengths {x.size}, {p.size}, {h.size} (equal, >= 2)"
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(p)) and np.all(np.isfinite(h))):
+        return "non-finite values"
+    return ""
+
+
+def _check_block(m) -> str:
+    n, x, fs = len(m.channel_names), nparray(m.samples), float(m.sample_rate_hz)
+    if n == 0 or x.size == 0 or x.size % n:
+        return f"{x.size} samples for {n} channels"
+    if not math.isfinite(fs) or fs <= 0:
+        return f"sample_rate_hz = {fs!r}"
+    if not np.all(np.isfinite(x)):
+        return "non-finite samples"
+    return ""
+
+
+CHECKS = {"solution": check_solution, "snapshot": _check_snapshot, "sensor block": _check_block}
 
 
 class RerunBridge(Node):
@@ -32,10 +59,26 @@ class RerunBridge(Node):
         spawn = declare(self, "spawn_viewer", False, "also open a live rerun viewer")
         self.path = Path(out) if out else default_path("rrd")
         self.dash = Dashboard(self.path, spawn=spawn)
-        self.create_subscription(SolutionSummary, "solution", self.dash.solution, LATCHED_QOS)
-        self.create_subscription(EhlSnapshot, "ehl_snapshot", self.dash.snapshot, SNAPSHOT_QOS)
-        self.create_subscription(SensorBlock, "sensors", self.dash.sensor_block, STREAM_QOS)
+        self.diag = Diagnostics(self)
+        self.create_subscription(SolutionSummary, "solution", self.guard("solution", self.dash.solution), LATCHED_QOS)
+        self.create_subscription(EhlSnapshot, "ehl_snapshot", self.guard("snapshot", self.dash.snapshot), SNAPSHOT_QOS)
+        self.create_subscription(SensorBlock, "sensors", self.guard("sensor block", self.dash.sensor_block),
+                                 STREAM_QOS)
         self.get_logger().info(f"writing the dashboard to {self.path}")
+
+    def guard(self, kind: str, log):
+        """A callback that rejects a malformed message with a /diagnostics WARN instead of letting
+        it crash the bridge (a restarted bridge would start a new .rrd: the dashboard so far lost)."""
+        def cb(msg):
+            why = CHECKS[kind](msg)
+            if not why:
+                try:
+                    log(msg)
+                    return
+                except Exception as exc:  # anything rerun refuses
+                    why = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+            self.diag.report("warn", f"rejected malformed {kind}: {why}", run_id=getattr(msg, "run_id", ""))
+        return cb
 
     def close(self):
         self.dash.close()

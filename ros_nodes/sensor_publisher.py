@@ -31,8 +31,9 @@ from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from tribodyn_msgs.msg import DynamicTransmissionError, SensorBlock, SolutionSummary  # noqa: E402
 
-from ._common import (CLOCK_QOS, LATCHED_QOS, SENSOR_CHANNELS, SENSOR_UNITS, STREAM_QOS, Diagnostics,  # noqa: E402
-                      declare, farray, nparray)
+from ._common import (CLOCK_QOS, LATCHED_QOS, SENSOR_CHANNELS, SENSOR_UNITS, Diagnostics,  # noqa: E402
+                      check_solution, declare, farray, nparray, stream_qos)
+from ._common import SOLUTION_SIGNALS  # noqa: E402
 from ._common import node_main  # noqa: E402
 
 FRAMES = ("pinion_bearing", "gear_bearing")
@@ -44,7 +45,7 @@ class PeriodicSignals:
     def __init__(self, msg: SolutionSummary):
         self.fm = float(msg.mesh_frequency_hz)
         self.tau = nparray(msg.cycle_position)
-        self.values = np.stack([nparray(getattr(msg, n)) for n in ("fbx1_n", "fby1_n", "fbx2_n", "fby2_n", "dte_m")])
+        self.values = np.stack([nparray(getattr(msg, n)) for n in SOLUTION_SIGNALS])
 
     def at(self, t: np.ndarray) -> np.ndarray:
         """(len(t), 5) samples at sim times t [s]."""
@@ -74,14 +75,17 @@ class SensorPublisher(Node):
         self.stream_unconverged = declare(self, "stream_unconverged", False, "stream a solution that did not "
                                           "converge")
         self.exit_after_stream = declare(self, "exit_after_stream", False, "exit when the stream is complete")
+        qos = stream_qos(declare(self, "stream_reliability", "best_effort", "QoS of sensors, dte and the wrenches: "
+                                 "best_effort (sensor data) or reliable (lossless, depth 1000)"))
         self.diag = Diagnostics(self)
-        self.pub = self.create_publisher(SensorBlock, "sensors", STREAM_QOS)
-        self.dte_pub = self.create_publisher(DynamicTransmissionError, "dte", STREAM_QOS)
-        self.wrench_pubs = [self.create_publisher(WrenchStamped, f"bearing{j}/wrench", STREAM_QOS) for j in (1, 2)]
+        self.pub = self.create_publisher(SensorBlock, "sensors", qos)
+        self.dte_pub = self.create_publisher(DynamicTransmissionError, "dte", qos)
+        self.wrench_pubs = [self.create_publisher(WrenchStamped, f"bearing{j}/wrench", qos) for j in (1, 2)]
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.create_subscription(SolutionSummary, "solution", self.on_solution, LATCHED_QOS)
         self.signals = None
         self.run_id = ""
+        self.converged, self.error = True, ""
         self.state = "idle"              # idle -> waiting -> streaming -> complete
         self.done = False
         self.exit_code = 0
@@ -91,11 +95,17 @@ class SensorPublisher(Node):
     def on_solution(self, msg: SolutionSummary):
         if msg.run_id == self.run_id:
             return
+        why = check_solution(msg)
+        if why:
+            self.diag.report("warn", f"rejected malformed solution: {why}", run_id=msg.run_id)
+            return
         if not msg.converged and not self.stream_unconverged:
             self.diag.report("warn", "solution did not converge: not streaming", run_id=msg.run_id, error=msg.error)
             return
         self.signals = PeriodicSignals(msg)
         self.run_id = msg.run_id
+        self.converged = bool(msg.converged)
+        self.error = msg.error
         self.rng = np.random.default_rng(self.seed)
         self.total = math.inf if self.duration == 0 else int(round(self.duration * self.rate))
         self.sent = 0
@@ -111,8 +121,8 @@ class SensorPublisher(Node):
             self.state = "streaming"
             self.wall0 = time.monotonic()
             self.cpu0 = time.process_time()
-            self.diag.report("ok", "stream started", run_id=self.run_id, sample_rate_hz=self.rate,
-                             block_size=self.block)
+            self.diag.report(*self._honest("stream started"), run_id=self.run_id, sample_rate_hz=self.rate,
+                             block_size=self.block, converged=self.converged)
         if self.state != "streaming":
             return
         if self.rtf > 0:
@@ -125,11 +135,18 @@ class SensorPublisher(Node):
             wall = time.monotonic() - self.wall0
             cpu = time.process_time() - self.cpu0
             self.state = "complete"
-            self.diag.report("ok", "stream complete", run_id=self.run_id, blocks=self.seq, samples=self.sent,
-                             channels=len(SENSOR_CHANNELS), wall_s=f"{wall:.3f}", cpu_s=f"{cpu:.3f}",
-                             sample_rate_hz=self.rate)
+            self.diag.report(*self._honest("stream complete"), run_id=self.run_id, blocks=self.seq,
+                             samples=self.sent, channels=len(SENSOR_CHANNELS), wall_s=f"{wall:.3f}",
+                             cpu_s=f"{cpu:.3f}", sample_rate_hz=self.rate, converged=self.converged)
             if self.exit_after_stream:
                 self.done = True
+
+    def _honest(self, what: str) -> tuple:
+        """(level, message): a stream of a solution that did not converge (stream_unconverged) says
+        so on every status, at WARN, never as a plain OK stream."""
+        if self.converged:
+            return "ok", what
+        return "warn", f"{what}: NOT converged ({self.error or 'no reason given'})"
 
     def stamp(self, i: int) -> Time:
         return Time(nanoseconds=int(round(i * 1e9 / self.rate)))
