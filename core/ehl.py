@@ -21,8 +21,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   the contact film h_c = CONTACT_FILM_M and is 0 below it (asperity contact nodes): there the same
   discrete equation reduces to ur d(rho h)/dx + d(rho h)/dt = 0 and the pressure follows from the
   elastic coupling h(p). Discretisation: central second differences with harmonic-mean face
-  coefficients (no pressure flow through a closed gap), first-order upwind wedge, backward-Euler
-  squeeze term at fixed x. Cavitation: Reynolds / Swift-Stieber condition p >= 0 as a
+  coefficients (no pressure flow through a closed gap), first-order upwind wedge, BDF2 squeeze term at
+  fixed x (backward Euler at the first step of contact and in split steps). Cavitation: Reynolds / Swift-Stieber condition p >= 0 as a
   complementarity problem (p >= 0, R <= 0, p R = 0); through a cavitated stretch the flow carries
   the mass that left the last full-film node (min with the local gap, never below rho h_c: a
   mass-conserving simplification in the spirit of JFO, core/ehl_kernels.carried_mass), so
@@ -86,6 +86,7 @@ KRYLOV = False                   # True: Newton steps by GMRES preconditioned wi
 KRYLOV_RTOL = 1e-8
 KRYLOV_MAX = 20                  # GMRES iterations before the LU is refreshed
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
+BDF2 = True                      # second-order squeeze term (backward Euler at the first step and in splits)
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
 MAX_NEWTON_START = 400           # the steady start moves the cavitation boundary about a node an iteration
@@ -541,8 +542,7 @@ def _couette(F: _Fields, du, lb: _Lub, form: str):
 def _forces(p, F: _Fields, st: _Step, u1k: float, u2k: float, grid: Grid, lb: _Lub, face: float, form: str):
     """(cm, Fs, Fr, F1, F2, friction power from the grid) for one solved step."""
     area = grid.dx * face
-    film = ~F.contact & (p > 0)     # the pressurised film (cavitated zone carries no shear in Eq. 9)
-    film = ~F.contact
+    film = ~F.contact               # every non-contact node, as Eq. 10c sums over the whole grid
     cont = F.contact
     h = np.where(cont, CONTACT_FILM_M, F.h)
     dpdx = np.gradient(p, grid.dx)
@@ -728,8 +728,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         # surface j's material point under x after travelling X_j: xi = x - x_left - X_j (+ offset, xi >= 0)
         return profiles[0].at(x_rel - x1 + off1) + profiles[1].at(x_rel - x2 + off2)
 
-    def advance(k, p, h0, m_prev, cav):
-        """From the solved step k - 1 to step k; on failure the step is split (2, 4, ... substeps)."""
+    def advance(k, p, h0, m_prev, cav, m_prev2=None):
+        """From the solved step k - 1 to step k; on failure the step is split (2, 4, ... substeps).
+        Squeeze term: BDF2 when the two previous steps exist (m_prev2), backward Euler otherwise;
+        BDF2 (3 m^n - 4 m^(n-1) + m^(n-2)) / (2 dt) is written as (m^n - m_hist) * 1.5 / dt."""
         where = f"time step {k} (t = {t[k]:.6e} s)"
         err = None
         for depth in range(MAX_SPLIT + 1):
@@ -739,10 +741,14 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                 its_tot = 0
                 for j in range(1, nsub + 1):
                     a = j / nsub
+                    if nsub == 1 and m_prev2 is not None and BDF2:
+                        idt, mh = 1.5 / dt, (4.0 * mm - m_prev2) / 3.0
+                    else:
+                        idt, mh = nsub / dt, mm
                     st = _Step(W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
                                U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
                                rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
-                               nsub / dt, mm)
+                               idt, mh)
                     wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
                     pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc)
                     mm, cc = F.carry, F.cav
@@ -768,11 +774,11 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()))
     p = None
     h0 = 0.0
-    m_prev = None
+    m_prev = m_prev2 = None
     for k in range(nt):
         where = f"time step {k} (t = {t[k]:.6e} s)"
         if not contact_on[k]:
-            p, m_prev, cav = None, None, None
+            p, m_prev, cav, m_prev2 = None, None, None, None
             if k in snap_idx:
                 snap_p.append(np.zeros(grid.n))
                 snap_h.append(np.full(grid.n, np.nan))
@@ -789,8 +795,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             if profiles is not None:
                 p, h0, F = _ramp_roughness(solver, p, h0, F, W[k], REQ[k], U1[k], U2[k], rough, dt, where)
         else:
-            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav)
+            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, m_prev2)
             splits[k] = depth
+        # BDF2 history only across regular steps (not after a split step or the start)
+        m_prev2 = m_prev if (m_prev is not None and splits[k] == 0 and k > 0 and contact_on[k - 1]) else None
         m_prev, cav = F.carry, F.cav
         iters[k] = its
         cm, fs, fr, f1, f2, pw = _forces(p, F, st, U1k[k], U2k[k], grid, lb, face, options.friction_form)

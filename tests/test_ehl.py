@@ -235,9 +235,13 @@ def test_mass_conservation_in_transient_squeeze():
         m = rho * h
         # mass per area held at the previous time: full film where pressurised, the film carried
         # through the outlet cavitation (Reynolds condition) where it was cavitated
-        rho_old = lb.rho(pold)[0]
-        cav_old = pold <= 0
-        mold = kern.carried_mass(rho_old * hold, rho_old * ehl.CONTACT_FILM_M, cav_old)
+        def carried(pp, hh):
+            r = lb.rho(pp)[0]
+            return kern.carried_mass(r * hh, r * ehl.CONTACT_FILM_M, pp <= 0)
+        mold = carried(pold, hold)
+        if k >= 2:   # BDF2 squeeze term from the second step on: (3 m - 4 m_old + m_old2) / (2 dt)
+            mold2 = carried(res.snapshot_p_pa[k - 2], res.snapshot_h_m[k - 2])
+            mold = (4.0 * mold - mold2) / 3.0
         eta = lb.eta(p)[0]
         us = u1[k] - u2[k]
         ur = 0.5 * (u1[k] + u2[k])
@@ -253,7 +257,7 @@ def test_mass_conservation_in_transient_squeeze():
         face = lambda i: 2 * f[i] * f[i + 1] / (f[i] + f[i + 1])  # noqa: E731
         q_in = ur * m[b - 1] - face(b - 1) * (p[b] - p[b - 1]) / dx
         q_out = ur * m[c] - face(c) * (p[c + 1] - p[c]) / dx
-        storage = dx * np.sum(m[b:c + 1] - mold[b:c + 1]) / dt
+        storage = dx * np.sum(m[b:c + 1] - mold[b:c + 1]) / dt * (1.5 if k >= 2 else 1.0)
         flux = abs(ur * m[c]) + abs(q_in) + abs(storage)
         worst = max(worst, abs(storage + q_out - q_in) / flux)
     # the scheme is conservative: the balance closes to the Newton tolerance (1e-7 p_H per node)
