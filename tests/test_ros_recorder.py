@@ -63,3 +63,38 @@ def test_sigkill_loses_at_most_the_last_flush_period(tmp_path):
             pass                          # the torn tail after the last flush
     # the last message came 1.5 s (three flush periods) before the kill: nothing may be lost
     assert n == sent > 0
+
+
+def test_ctrl_c_stops_tribodyn_up_cleanly(tmp_path):
+    """SIGINT while streaming: every node stops, exit 130, the MCAP is complete (summary present)
+    and holds what was streamed so far."""
+    require_netns()
+    from mcap.reader import make_reader
+    env = ros_env(tmp_path)
+    out = tmp_path / "int.mcap"
+    up = start([PY, "-m", "tribodyn", "up", "--uncoupled", "--set", "dynamics.positions_per_cycle=64",
+                "--duration", "600", "--record", str(out)], env)
+    try:
+        end = time.monotonic() + 180
+        while True:                                   # wait until the stream runs
+            line = up.stdout.readline()
+            assert line and time.monotonic() < end, "tribodyn up ended before streaming"
+            if line.startswith(("converged", "NOT converged")):
+                break
+        time.sleep(2.0)
+        t0 = time.monotonic()
+        up.send_signal(signal.SIGINT)
+        _, err = up.communicate(timeout=60)
+        stop_s = time.monotonic() - t0
+    finally:
+        if up.poll() is None:
+            up.kill()
+    assert up.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err, err
+    assert stop_s < 30, stop_s
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+    assert summary is not None
+    topics = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert topics.get("/tribodyn/sensors", 0) > 10 and topics.get("/tribodyn/solution") == 1, topics
