@@ -177,6 +177,9 @@ def _entities(rrd: Path) -> set:
 
 
 def test_rrd_holds_the_dashboard_entities(up_run):
+    rerun_cli = Path(PY).parent / "rerun"
+    v = run([str(rerun_cli), "rrd", "verify", str(up_run["rrd"])], up_run["env"], timeout=120, check=False)
+    assert v.returncode == 0 and "without error" in v.stdout + v.stderr, v.stdout + v.stderr
     ents = _entities(up_run["rrd"])
     assert EXPECTED_ENTITIES <= ents, EXPECTED_ENTITIES - ents
     assert any(e.startswith("/ehl/pressure/") for e in ents) and any(e.startswith("/ehl/film/") for e in ents)
