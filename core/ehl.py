@@ -84,6 +84,8 @@ TOL_CAV = 1e-4                   # complementarity: a held node may want at most
 MAX_RELEASES = 6                 # rounds of releasing wrongly held nodes before giving up
 KRYLOV = False                   # True: Newton steps by GMRES preconditioned with a reused LU (tried: slower here)
 KRYLOV_RTOL = 1e-8
+WOODBURY = True                  # node-class changes update the reused LU (rank-k) instead of refactorising
+WOODBURY_MAX = 24                # more changed rows than this: refactorise
 KRYLOV_MAX = 20                  # GMRES iterations before the LU is refreshed
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
 BDF2 = True                      # second-order squeeze term (backward Euler at the first step and in splits)
@@ -326,10 +328,57 @@ class _Solver:
         J = _jacobian(ap, ah, self.grid, st.w, self.p_scale, self.h_scale)
         rs = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
         J *= rs[:, None]
-        self.lu = sla.lu_factor(J, overwrite_a=True, check_finite=False)
+        self.lu = sla.lu_factor(J, overwrite_a=not WOODBURY, check_finite=False)
+        self.J0 = J if WOODBURY else None
+        self.wood = None
         self.row_scale = rs
         self.fixed = fixed.copy()
         self.n_factor += 1
+
+    def _lin_solve(self, p, F, st, fixed, res):
+        """Solve with the reused LU. Rows whose node class changed since the factorisation (cavitated
+        <-> free) are replaced exactly by a Sherman-Morrison-Woodbury update (rank = number of
+        changed rows); None when too many rows changed (the caller refactorises)."""
+        if np.array_equal(fixed, self.fixed):
+            return sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
+        if not WOODBURY:
+            return None
+        changed = np.nonzero(fixed != self.fixed)[0]
+        if changed.shape[0] > WOODBURY_MAX:
+            return None
+        key = changed.tobytes()
+        if self.wood is None or self.wood[0] != key:
+            grid, n = self.grid, self.grid.n
+            K = grid.dense
+            ap, ah = _bands(p, F, st, grid.dx, fixed)
+            k = changed.shape[0]
+            rows = np.zeros((k, n + 1))
+            rs = self.row_scale.copy()
+            for r, i in enumerate(changed):
+                if fixed[i]:
+                    rows[r, i] = self.p_scale
+                else:
+                    row = ah[1, i] * K[i]
+                    if i > 0:
+                        row = row + ah[0, i] * K[i - 1]
+                        row[i - 1] += ap[0, i]
+                    if i < n - 1:
+                        row = row + ah[2, i] * K[i + 1]
+                        row[i + 1] += ap[2, i]
+                    row[i] += ap[1, i]
+                    rows[r, :n] = row * self.p_scale
+                    rows[r, n] = (ah[0, i] + ah[1, i] + ah[2, i]) * self.h_scale
+                rs[i] = 1.0 / max(np.abs(rows[r]).max(), 1e-300)
+                rows[r] *= rs[i]
+            V = rows - self.J0[changed]
+            U = np.zeros((n + 1, k))
+            U[changed, np.arange(k)] = 1.0
+            Z = sla.lu_solve(self.lu, U, check_finite=False)
+            C = np.eye(k) + V @ Z
+            self.wood = (key, V, Z, sla.lu_factor(C, check_finite=False), rs)
+        _, V, Z, Clu, rs = self.wood
+        y = sla.lu_solve(self.lu, res * rs, check_finite=False)
+        return y - Z @ sla.lu_solve(Clu, V @ y, check_finite=False)
 
     def _krylov(self, p, F, st, fixed, rhs):
         """GMRES on the current (matrix-free) Jacobian, preconditioned by the reused LU.
@@ -397,7 +446,7 @@ class _Solver:
                     R = _residual(p, F, st, dx)
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
-            fresh = self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not KRYLOV
+            fresh = self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not KRYLOV and not WOODBURY
                                                    and not np.array_equal(fixed, self.fixed))
             if fresh:
                 self._factor(p, F, st, fixed)
@@ -409,7 +458,11 @@ class _Solver:
                     self._factor(p, F, st, fixed)
                     fresh = True
             if d is None:
-                d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
+                d = self._lin_solve(p, F, st, fixed, res)
+                if d is None:
+                    self._factor(p, F, st, fixed)
+                    fresh = True
+                    d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
             mx = np.abs(d[:n]).max()
             if not fresh and not KRYLOV and mx > 0.5 * last_dp:
                 # the reused Jacobian does not contract: refactor at this iterate and redo the step
