@@ -49,7 +49,15 @@ def _check_block(m) -> str:
     return ""
 
 
-CHECKS = {"solution": check_solution, "snapshot": _check_snapshot, "sensor block": _check_block}
+def _check_solution(m) -> str:
+    why = check_solution(m)
+    wm, tau = nparray(m.mesh_force_n), nparray(m.cycle_position)
+    if not why and (wm.shape != tau.shape or not np.all(np.isfinite(wm))):
+        why = f"mesh_force_n has length {wm.size} or non-finite values (cycle_position {tau.size})"
+    return why
+
+
+CHECKS = {"solution": _check_solution, "snapshot": _check_snapshot, "sensor block": _check_block}
 
 
 class RerunBridge(Node):
