@@ -31,7 +31,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   discrete system J = A_p + A_h K (A_p, A_h tridiagonal: d R / d p at fixed h and d R / d h; K the
   dense symmetric Toeplitz influence matrix), bordered by the load balance dx sum p = W_T / b
   (so h0(t) is an unknown of the same system); dense LU (reused across iterations and steps while
-  it contracts, chord steps), backtracking line search on the scaled residual, a step cap of
+  it contracts, chord steps; rows of nodes that changed class are replaced by a Woodbury update),
+  backtracking line search on the scaled residual, a step cap of
   MAX_STEP p_H; after FREEZE_AFTER iterations the cavitated set may only grow (no cycling) and at
   convergence it is checked (no held node may want p > TOL_CAV p_H; wrongly held nodes are
   released). A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated).
@@ -325,9 +326,9 @@ class _Solver:
 
     def _factor(self, p, F, st, fixed):
         ap, ah = _bands(p, F, st, self.grid.dx, fixed)
-        J = _jacobian(ap, ah, self.grid, st.w, self.p_scale, self.h_scale)
-        rs = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
-        J *= rs[:, None]
+        n = self.grid.n
+        J = np.empty((n + 1, n + 1))
+        rs = kern.bordered_jacobian(ap, ah, self.grid.kern, self.grid.dx / st.w, self.p_scale, self.h_scale, J)
         self.lu = sla.lu_factor(J, overwrite_a=not WOODBURY, check_finite=False)
         self.J0 = J if WOODBURY else None
         self.wood = None

@@ -23,3 +23,49 @@ def carried_mass(m, mfloor, cav):
         else:
             out[i] = max(m[i], mfloor[i])
     return out
+
+
+@nb.njit(cache=True)
+def bordered_jacobian(ap, ah, kern, dx_over_w, p_scale, h_scale, out):
+    """Row-scaled bordered Jacobian of the discrete Reynolds system, in one pass.
+
+    out[i, j] = p_scale * (A_p[i, j] + sum_k A_h[i, k] K[k, j]) for j < n (A_p, A_h tridiagonal as
+    (sub, diag, sup) rows, K[k, j] = kern[|k - j|]), out[i, n] = h_scale * sum_k A_h[i, k],
+    out[n, j] = p_scale * dx / w, out[n, n] = 0; then every row is divided by its largest
+    magnitude. Returns the row scales."""
+    n = kern.shape[0]
+    rs = np.empty(n + 1)
+    for i in range(n):
+        a0, a1, a2 = ah[0, i], ah[1, i], ah[2, i]
+        big = 0.0
+        for j in range(n):
+            v = a1 * kern[abs(i - j)]
+            if i > 0:
+                v += a0 * kern[abs(i - 1 - j)]
+            if i < n - 1:
+                v += a2 * kern[abs(i + 1 - j)]
+            out[i, j] = v
+        out[i, i] += ap[1, i]
+        if i > 0:
+            out[i, i - 1] += ap[0, i]
+        if i < n - 1:
+            out[i, i + 1] += ap[2, i]
+        for j in range(n):
+            out[i, j] *= p_scale
+            a = abs(out[i, j])
+            if a > big:
+                big = a
+        out[i, n] = (a0 + a1 + a2) * h_scale
+        if abs(out[i, n]) > big:
+            big = abs(out[i, n])
+        s = 1.0 / big if big > 0 else 1.0
+        rs[i] = s
+        for j in range(n + 1):
+            out[i, j] *= s
+    big = abs(dx_over_w * p_scale)
+    s = 1.0 / big if big > 0 else 1.0
+    for j in range(n):
+        out[n, j] = dx_over_w * p_scale * s
+    out[n, n] = 0.0
+    rs[n] = s
+    return rs
