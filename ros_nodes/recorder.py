@@ -40,6 +40,18 @@ def default_path(ext: str) -> Path:
     return Path("recordings") / f"tribodyn-{stamp}.{ext}"
 
 
+def keep_previous(path: Path) -> Path | None:
+    """Never overwrite a recording: an existing non-empty file at `path` (say, the one a killed
+    recorder left before the supervisor restarted it) is renamed to <stem>-part<k>.mcap."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return None
+    k = 1
+    while (kept := path.with_name(f"{path.stem}-part{k}{path.suffix}")).exists():
+        k += 1
+    path.rename(kept)
+    return kept
+
+
 def qos_dict(q) -> dict:
     def ns(d):
         try:
@@ -74,6 +86,7 @@ class Recorder(Node):
                                     "with: best_effort, or reliable (lossless; matches only reliable publishers)"))
         self.path = Path(out) if out else default_path("mcap")
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        kept = keep_previous(self.path)
         self.stream = open(self.path, "wb")
         self.writer = Writer(self.stream, chunk_size=chunk, compression=CompressionType.ZSTD)
         self.writer.start(profile="ros2", library="tribodyn recorder")
@@ -98,6 +111,9 @@ class Recorder(Node):
                                      lambda data, info, t=topic: self.on_message(t, data, info), qos, raw=True)
         self.create_timer(self.flush_period, self.flush)
         self.get_logger().info(f"recording {len(wanted)} topics to {self.path}")
+        if kept:
+            self.get_logger().warning(f"{self.path} existed (from a recorder that was killed?): kept as {kept} "
+                                      f"(`tribodyn repair {kept}` indexes a cut one)")
 
     def _channel(self, topic: str) -> int:
         ch = self.channels.get(topic)

@@ -9,8 +9,9 @@ Outcomes proven here:
   ending with the undisturbed result.
 - sensor publisher killed mid-stream: restarted, it takes the latched solution again and
   re-streams the whole duration from sim time 0 (sequence from 0), byte-identical blocks.
-- recorder killed mid-write: the cut MCAP holds >= 99 % of what was sent up to 1 s before the
-  kill; `tribodyn repair` turns it into an indexed file mcap_ros2 reads with a summary.
+- recorder killed mid-write: restarted, it keeps the cut file (renamed -part1, not overwritten),
+  which holds >= 99 % of what was sent up to 1 s before the kill; `tribodyn repair` turns it into
+  an indexed file mcap_ros2 reads with a summary; the restarted recorder records the rest.
 - coupling.max_iterations = 1 with a tiny tolerance: converged = false with a reason, an ERROR
   diagnostic, exit 3 without restarts; the sensor publisher does not stream it (and with
   stream_unconverged it says NOT converged on every status of the stream).
@@ -234,55 +235,76 @@ rclpy.shutdown()
 """
 
 
+def _read(path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        msgs = [(ch.topic, m) for _, ch, _, m in reader.iter_decoded_messages(log_time_order=True)]
+    sensors = {m.sequence for t, m in msgs if t == "/tribodyn/sensors"}
+    diag = {int(m.status[0].message) for t, m in msgs if t == "/diagnostics" and m.status[0].name == "fault_pub"}
+    return summary, msgs, sensors, diag
+
+
 def test_recorder_killed_mid_write_keeps_the_last_flush_and_repair_indexes_it(tmp_path):
+    """Under the supervisor: the killed recorder's file is kept (renamed -part1, not overwritten
+    by the restarted recorder), holds everything up to its last flush, and `tribodyn repair`
+    indexes it; the restarted recorder records the rest to the requested path."""
     require_netns()
     from mcap.reader import make_reader
     from mcap.exceptions import McapError
-    from mcap_ros2.decoder import DecoderFactory
+    from tribodyn.ros_nodes.supervisor import NodeSpec
     env = ros_env(tmp_path)
-    broken, fixed = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
-    rec = start([PY, "-m", "tribodyn.ros_nodes.recorder", "--ros-args", "-p", f"output:={broken}",
-                 "-p", "topics:=[/tribodyn/sensors,/diagnostics]"], env)      # default flush period (1 s)
-    pub = start([PY, "-c", PUBLISHER, "7.0", "100"], env)
-    try:
-        assert pub.stdout.readline().strip() == "streaming", pub.stderr.read()
-        time.sleep(4.5)
-        t_kill = time.time_ns()
-        rec.send_signal(signal.SIGKILL)
-        rec.communicate(timeout=30)
-        out, err = pub.communicate(timeout=60)
-    finally:
-        for p in (rec, pub):
-            if p.poll() is None:
-                p.kill()
-                p.communicate(timeout=30)
+    path, fixed = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
+    specs = [NodeSpec("recorder", "tribodyn.ros_nodes.recorder",     # default flush period (1 s)
+                      ["-p", f"output:={path}", "-p", "topics:=[/tribodyn/sensors,/diagnostics]"])]
+    with Suite(tmp_path, specs, env) as s:
+        pub = start([PY, "-c", PUBLISHER, "10.0", "100"], env)
+        try:
+            assert pub.stdout.readline().strip() == "streaming", pub.stderr.read()
+            time.sleep(4.5)
+            t_kill = time.time_ns()
+            s.kill("recorder")
+            s.wait_log("recorder", "kept as", 60)                     # restarted, the cut file kept
+            out, err = pub.communicate(timeout=60)
+            time.sleep(1.5)
+        finally:
+            if pub.poll() is None:
+                pub.kill()
+                pub.communicate(timeout=30)
+    assert s.sup.children["recorder"].restarts == 1 and s.codes["recorder"] == 0, s.log("recorder")
     sent = json.loads(out.strip().splitlines()[-1])
     before = {i for i, t in enumerate(sent) if t < t_kill - 1_000_000_000}
     assert len(before) >= 250, len(before)
+    part = tmp_path / "cut-part1.mcap"
+    assert part.is_file() and part.stat().st_size > 0
     # the cut file has no summary: an indexed reader cannot use it as is
-    with open(broken, "rb") as f:
+    with open(part, "rb") as f:
         try:
             summary = make_reader(f).get_summary()
         except (McapError, ValueError, EOFError):
             summary = None
     assert summary is None or summary.statistics is None
-    p = run([*TRIBODYN, "repair", str(broken), "--out", str(fixed), "--json"], env, timeout=120)
+    p = run([*TRIBODYN, "repair", str(part), "--out", str(fixed), "--json"], env, timeout=120)
     res = json.loads(p.stdout.strip().splitlines()[-1])
     assert res["complete"] is False and res["messages"] > 0
-    with open(fixed, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        msgs = [(ch.topic, m) for _, ch, _, m in reader.iter_decoded_messages(log_time_order=True)]
+    summary, msgs, got, diag = _read(fixed)
     assert summary is not None and summary.statistics.message_count == len(msgs) == res["messages"]
     assert {c.topic for c in summary.channels.values()} == {"/tribodyn/sensors", "/diagnostics"}
     assert all("offered_qos_profiles" in c.metadata for c in summary.channels.values())
-    got = {m.sequence for t, m in msgs if t == "/tribodyn/sensors"}
-    diag = {int(m.status[0].message) for t, m in msgs if t == "/diagnostics" and m.status[0].name == "fault_pub"}
     for name, kept in (("sensors", got), ("diagnostics", diag)):
         frac = len(before & kept) / len(before)
         print(f"recorder SIGKILL: {name}: {len(before & kept)} of {len(before)} messages sent >= 1 s before the "
-              f"kill recovered ({100 * frac:.2f} %), {len(kept)} in all of {len(sent)} sent")
+              f"kill recovered ({100 * frac:.2f} %), {len(kept)} in the cut file of {len(sent)} sent")
         assert frac >= 0.99, (name, sorted(before - kept)[:20])
+    # the restarted recorder closed its own file with a summary; it holds what came after
+    summary2, msgs2, got2, diag2 = _read(path)
+    assert summary2 is not None and summary2.statistics.message_count == len(msgs2) > 0, s.log("recorder")
+    assert got2 and min(got2) > max(got) and max(got2) == len(sent) - 1
+    lost = set(range(len(sent))) - got - got2
+    print(f"recorder SIGKILL: restarted recorder recorded {len(got2)} blocks; lost between the last flush and the "
+          f"restart: {len(lost)} blocks ({min(lost, default=-1)}..{max(lost, default=-1)})")
     # a complete recording goes through repair unchanged
     p = run([*TRIBODYN, "repair", str(fixed), "--out", str(tmp_path / "again.mcap"), "--json"], env, timeout=120)
     again = json.loads(p.stdout.strip().splitlines()[-1])
