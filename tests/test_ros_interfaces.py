@@ -139,6 +139,8 @@ def test_message_crosses_processes_over_dds(tmp_path):
 def test_dds_leak_check_prints_zero_for_a_publisher(tmp_path):
     require_netns()
     if not have_tcpdump():
+        if os.environ.get("TRIBODYN_REQUIRE_LEAK_CHECK") == "1":   # set by .ci/run, which installs tcpdump
+            pytest.fail("tcpdump not installed: dds-leak-check cannot run (apt-get install -y tcpdump)")
         pytest.skip("tcpdump not installed: dds-leak-check cannot run (apt-get install -y tcpdump)")
     env = ros_env(tmp_path)
     p = run([str(LEAK_CHECK), PY, PROBE, "pub", "/tribodyn_probe_leak", "3"], env, timeout=60, check=False)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -253,6 +254,8 @@ def test_commands_without_ros_never_import_rclpy():
 def test_dds_leak_check_prints_zero_for_tribodyn_up(tmp_path):
     require_netns()
     if not have_tcpdump():
+        if os.environ.get("TRIBODYN_REQUIRE_LEAK_CHECK") == "1":   # set by .ci/run, which installs tcpdump
+            pytest.fail("tcpdump not installed: dds-leak-check cannot run (apt-get install -y tcpdump)")
         pytest.skip("tcpdump not installed: dds-leak-check cannot run (apt-get install -y tcpdump)")
     env = ros_env(tmp_path)
     p = run([str(LEAK_CHECK), *TRIBODYN, "up", "--uncoupled", *_set_args(SMALL), "--duration", "0.2",
