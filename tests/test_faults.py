@@ -4,6 +4,8 @@ that cannot converge. Multi-process, inside the private network namespace; every
 Outcomes proven here:
 - EHL node killed while solving iteration 2: the supervisor restarts it, the dynamics node
   re-requests iteration 2 (same run), the run ends with the undisturbed residual history and rms.
+- EHL node frozen (SIGSTOP) while solving iteration 2 until the dynamics node re-requests, then
+  SIGCONT: late reply accepted, re-request answered from the cache, duplicate rejected; same result.
 - dynamics node killed while iteration 2 is out: the supervisor restarts it and the run RESTARTS
   from iteration 1 under a new run_id (no resume: the loop state lives only in that process),
   ending with the undisturbed result.
@@ -146,6 +148,30 @@ def test_ehl_killed_mid_iteration_is_restarted_and_the_run_finishes_undisturbed(
     runs = _runs(dyn)
     assert len(runs) == 1, runs                                   # the same run went on
     assert "re-requesting" in dyn and "'iteration': 2, 'attempt': 1" in dyn, dyn
+    _assert_undisturbed(next(iter(runs.values())), _published(dyn), reference[1])
+
+
+def test_ehl_frozen_mid_iteration_is_re_requested_and_the_run_finishes_undisturbed(tmp_path, reference):
+    """SIGSTOP (a hung process: no heartbeats, no exit, so no restart) until the dynamics node has
+    re-requested, then SIGCONT: the late reply is taken, the re-request answered from the cache,
+    its second copy rejected as a duplicate; the result is the undisturbed one."""
+    require_netns()
+    with Suite(tmp_path, _coupled_specs(dyn_restart=False), ros_env(tmp_path)) as s:
+        s.wait_log("dynamics", "iteration 1: residual", 180)
+        time.sleep(0.3)
+        assert "iteration 2: EHL solved" not in s.log("ehl"), "EHL finished iteration 2 before the stop"
+        os.kill(s.sup.pid("ehl"), signal.SIGSTOP)
+        try:
+            s.wait_log("dynamics", "re-requesting", 120)
+        finally:
+            os.kill(s.sup.pid("ehl"), signal.SIGCONT)
+        code = s.wait_exit("dynamics", 240)
+    dyn, ehl = s.log("dynamics"), s.log("ehl")
+    assert s.sup.children["ehl"].restarts == 0 and code == 0, dyn
+    assert "re-request answered from cache" in ehl, ehl
+    assert "rejected duplicate reply" in dyn, dyn
+    runs = _runs(dyn)
+    assert len(runs) == 1, runs
     _assert_undisturbed(next(iter(runs.values())), _published(dyn), reference[1])
 
 
