@@ -86,6 +86,7 @@ MAX_RELEASES = 6                 # rounds of releasing wrongly held nodes before
 KRYLOV = False                   # True: Newton steps by GMRES preconditioned with a reused LU (tried: slower here)
 KRYLOV_RTOL = 1e-8
 WOODBURY = True                  # node-class changes update the reused LU (rank-k) instead of refactorising
+CHORD_RATE = 0.5                 # a reused LU is refreshed when a chord step contracts less than this
 WOODBURY_MAX = 24                # more changed rows than this: refactorise
 KRYLOV_MAX = 20                  # GMRES iterations before the LU is refreshed
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
@@ -518,7 +519,7 @@ class _Solver:
                 fixed = fixed & ~viol
                 last_dp = math.inf
                 continue
-            stalled = (not fresh) and not KRYLOV and mx > 0.25 * last_dp   # the reused Jacobian contracts too slowly
+            stalled = (not fresh) and not KRYLOV and mx > CHORD_RATE * last_dp   # the reused Jacobian contracts too slowly
             last_dp = mx
         raise ConvergenceError(where, mx, f"Newton did not converge in {max_iter} iterations; load error {eload:.2e}")
 
