@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import array
 import importlib
-import math
 import os
 import signal
 import sys
@@ -115,8 +114,8 @@ def check_solution(msg) -> str:
     """'' if a SolutionSummary's periodic response is usable (streamed, plotted), else why not:
     a malformed one must neither crash a node nor go out as samples."""
     fm = float(msg.mesh_frequency_hz)
-    if not math.isfinite(fm) or fm <= 0:
-        return f"mesh_frequency_hz = {fm!r} (allowed: finite, > 0)"
+    if not (1.0 <= fm <= 1e5):                  # the configuration's range (NaN fails too)
+        return f"mesh_frequency_hz = {fm!r} (allowed: [1, 1e5] Hz)"
     tau = nparray(msg.cycle_position)
     if tau.size < 2 or not np.all(np.isfinite(tau)) or np.any(np.diff(tau) <= 0) or tau[0] < 0 or tau[-1] >= 1:
         return "cycle_position is not >= 2 finite, increasing positions in [0, 1)"

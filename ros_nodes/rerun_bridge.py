@@ -9,7 +9,6 @@ SIGINT/SIGTERM.
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -42,8 +41,8 @@ def _check_block(m) -> str:
     n, x, fs = len(m.channel_names), nparray(m.samples), float(m.sample_rate_hz)
     if n == 0 or x.size == 0 or x.size % n:
         return f"{x.size} samples for {n} channels"
-    if not math.isfinite(fs) or fs <= 0:
-        return f"sample_rate_hz = {fs!r}"
+    if not (1.0 <= fs <= 1e7):                 # the sensor publisher's range (NaN fails too)
+        return f"sample_rate_hz = {fs!r} (allowed: [1, 1e7] Hz)"
     if not np.all(np.isfinite(x)):
         return "non-finite samples"
     return ""
