@@ -17,7 +17,8 @@ def run(args):
 
 def register(sub):
     p = sub.add_parser("report", help="reproduce the paper's figures and check its claims")
-    p.add_argument("--plan", choices=["full", "quick"], default="full")
+    p.add_argument("--plan", choices=["full", "quick", "smooth"], default="full",
+                   help="full: paper resolution, all surfaces; quick: coarse; smooth: smooth surfaces only")
     p.add_argument("--out", default="docs/report", metavar="DIR")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     p.add_argument("--recompute", action="store_true", help="ignore DIR/data.json and solve again")
