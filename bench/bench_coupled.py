@@ -1,10 +1,13 @@
 """Coupled tribo-dynamic benchmark (issue 5): one point, the Fig. 5 sweep, parallel efficiency.
 
-    python -m bench.bench_coupled [--quick]
+    python -m bench coupled                 # smooth surfaces, 256 EHL nodes, 64 positions a cycle
+    TRIBODYN_BENCH_GRID=1024 TRIBODYN_BENCH_ROUGH=1 python -m bench coupled   # paper resolution, rough too
 
-Prints seconds for one coupled point (3000 Hz, Rq 0.66 um, default grids), then the Fig. 5 sweep
-(500-3500 Hz in 100 Hz steps x 3 roughness) on all cores, and the parallel efficiency
-sum(point times) / (workers * wall time). Targets: <= 15 s a point, sweep <= 10 min, >= 85 %.
+Prints seconds for one coupled point at 3000 Hz, then the Fig. 5 sweep (500-3500 Hz in 100 Hz
+steps) on all cores, and the parallel efficiency sum(point times) / (workers * wall time).
+Targets (issue 5, Rq 0.66 um at the paper's resolution): <= 15 s a point, the 3-roughness sweep
+<= 10 min, efficiency >= 85 %. Rough surfaces are opt-in because the EHL solver's rough
+engagements take minutes to hours today (issue 4).
 """
 from __future__ import annotations
 
@@ -28,20 +31,22 @@ def _timed_point(cfg, seed):
 
 
 def main(argv=None):
-    quick = "--quick" in (argv if argv is not None else sys.argv[1:])
-    ov = {"ehl.grid_points": 256, "ehl.max_dx_m": 3e-6, "dynamics.positions_per_cycle": 64} if quick else {}
+    grid = int(os.environ.get("TRIBODYN_BENCH_GRID", "256"))
+    rough = os.environ.get("TRIBODYN_BENCH_ROUGH") == "1"
+    ov = {"ehl.grid_points": grid, "dynamics.positions_per_cycle": 64 if grid < 1024 else 256}
     base = load_config(None, ov)
-    cfg = base.replace(roughness=Roughness.from_rq(0.66e-6))
-    solve_coupled(with_frequency(cfg, 3000.0).replace(ehl=cfg.ehl))   # warm: numba caches, imports
+    rqs = (0.0, 0.3, 0.66) if rough else (0.0,)
+    cfg = base.replace(roughness=Roughness.from_rq(rqs[-1] * 1e-6))
+    solve_coupled(with_frequency(base, 2150.0))          # warm: numba caches, imports
     t = time.perf_counter()
     r = solve_coupled(with_frequency(cfg, 3000.0))
     t_point = time.perf_counter() - t
-    print(f"one coupled point (3000 Hz, Rq 0.66 um, N = {cfg.ehl.grid_points}): {t_point:.2f} s, "
-          f"{r.iterations} EHL iterations, residual {r.residual:.2e}, converged {r.converged} (target <= 15 s)")
-    freqs = sweep_frequencies(500.0, 3500.0, 250.0 if quick else 100.0, "up")
+    print(f"one coupled point (3000 Hz, Rq {rqs[-1]} um, N = {grid}): {t_point:.2f} s, {r.iterations} EHL iterations, "
+          f"residual {r.residual:.2e}, converged {r.converged} (target <= 15 s at Rq 0.66, N >= 1024)")
+    freqs = sweep_frequencies(500.0, 3500.0, 100.0, "up")
     workers = os.cpu_count() or 1
     jobs = []
-    for rq in (0.0, 0.3, 0.66):
+    for rq in rqs:
         c = base.replace(roughness=Roughness.from_rq(rq * 1e-6))
         seeds = run_sweep(c, freqs, uncoupled_point).results
         jobs += [(with_frequency(c, f), restart_state(s)) for f, s in zip(freqs, seeds)]
@@ -55,8 +60,8 @@ def main(argv=None):
     wall = time.perf_counter() - t
     sys.stderr.write("\n")
     busy = sum(o[0] for o in out)
-    print(f"Fig. 5 sweep: {len(jobs)} points in {wall:.1f} s wall on {workers} workers "
-          f"({wall / 60:.2f} min; target <= 10 min); point times mean {np.mean([o[0] for o in out]):.2f} s, "
+    print(f"Fig. 5 sweep ({len(rqs)} roughness x {len(freqs)} points = {len(jobs)}): {wall:.1f} s wall on {workers} "
+          f"workers ({wall / 60:.2f} min; target <= 10 min for 3 x 31); point mean {np.mean([o[0] for o in out]):.2f} s, "
           f"max {max(o[0] for o in out):.2f} s; converged {sum(o[1] for o in out)}/{len(out)}")
     print(f"parallel efficiency: {busy / (workers * wall):.1%} (target >= 85 %)")
 
