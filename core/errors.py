@@ -8,19 +8,25 @@ class InputError(ValueError):
     """A value outside its allowed range. `field` is the dotted config key or CLI option."""
 
     def __init__(self, field: str, value, allowed: str, why: str = ""):
-        self.field, self.value, self.allowed = field, value, allowed
+        self.field, self.value, self.allowed, self.why = field, value, allowed, why
         msg = f"{field} = {value!r} is invalid: allowed {allowed}"
         if why:
             msg += f" ({why})"
         super().__init__(msg)
+
+    def __reduce__(self):  # picklable across process pools
+        return (InputError, (self.field, self.value, self.allowed, self.why))
 
 
 class ConvergenceError(RuntimeError):
     """A solver that did not converge; says where (step, iteration) and the residual."""
 
     def __init__(self, where: str, residual: float, detail: str = ""):
-        self.where, self.residual = where, residual
+        self.where, self.residual, self.detail = where, residual, detail
         super().__init__(f"no convergence at {where}: residual {residual:.3e}" + (f" ({detail})" if detail else ""))
+
+    def __reduce__(self):  # picklable across process pools
+        return (ConvergenceError, (self.where, self.residual, self.detail))
 
 
 def check_range(field: str, value, lo: float | None = None, hi: float | None = None,

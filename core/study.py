@@ -10,19 +10,39 @@ the order in which points finish.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from concurrent.futures import Executor, ProcessPoolExecutor
 
 import numpy as np
 
 from .config import Config
 from .coupling import solve_coupled
-from .errors import InputError
+from .errors import ConvergenceError, InputError
 from .sweep import SweepResult, restart_state, run_sweep, uncoupled_point, with_frequency
 
 
-def coupled_point(cfg: Config, initial_state=None):
-    """One coupled operating point (module level, so process pools can pickle it)."""
-    return solve_coupled(cfg, initial_state=initial_state)
+@dataclass(frozen=True)
+class FailedPoint:
+    """A sweep point whose solve raised ConvergenceError: kept in the sweep, never marked converged."""
+    config: Config
+    error: str
+
+    def summary(self) -> dict:
+        nan = float("nan")
+        return {"converged": False, "iterations": 0, "residual": nan, "error": self.error,
+                "dte_rms_m": nan, "fby_rms_n": nan, "fbx_rms_n": nan, "cm_max_ns_per_m": nan, "contact_loss": nan,
+                "mesh_frequency_hz": self.config.operating.mesh_frequency_hz, "coupled": True}
+
+
+def coupled_point(cfg: Config, initial_state=None, keep_failures: bool = False):
+    """One coupled operating point (module level, so process pools can pickle it). With
+    keep_failures, an EHL or dynamics ConvergenceError becomes a FailedPoint instead of raising."""
+    try:
+        return solve_coupled(cfg, initial_state=initial_state)
+    except ConvergenceError as exc:
+        if not keep_failures:
+            raise
+        return FailedPoint(cfg, str(exc))
 
 
 def default_executor(max_workers: int | None = None) -> Executor:
@@ -45,14 +65,16 @@ def dask_executor(address: str) -> Executor:
 
 def coupled_sweep(cfg: Config, frequencies, executor: Executor | None = None, progress=None) -> SweepResult:
     """Coupled points at `frequencies` (in sweep order), seeded by the uncoupled continuation.
-    progress(i, n, f_hz, result) is called as points complete, in sweep order."""
+    progress(i, n, f_hz, result) is called as points complete, in sweep order. A point whose
+    solver fails stays in the sweep as a FailedPoint (converged False, the error text)."""
     freqs = np.asarray(frequencies, dtype=float).ravel()
     seeds = run_sweep(cfg, freqs, uncoupled_point)
     direction = seeds.direction
     own = executor is None
     ex = executor or default_executor(min(len(freqs), os.cpu_count() or 1))
     try:
-        futs = [ex.submit(coupled_point, with_frequency(cfg, f), restart_state(r)) for f, r in zip(freqs, seeds.results)]
+        futs = [ex.submit(coupled_point, with_frequency(cfg, f), restart_state(r), True)
+                for f, r in zip(freqs, seeds.results)]
         results = []
         for i, fut in enumerate(futs):
             results.append(fut.result())
@@ -72,7 +94,8 @@ PAIR_KEYS = ("tooth_force_n", "sliding_friction_n", "rolling_friction_n", "mesh_
 def write_npz(sweep: SweepResult, path) -> None:
     """Compact binary of the time histories over a mesh cycle of every point (point-major)."""
     arrays = {"mesh_frequency_hz": sweep.frequencies_hz, "direction": np.array(sweep.direction)}
-    res = sweep.results
+    res = [r for r in sweep.results if not isinstance(r, FailedPoint)]
+    arrays["mesh_frequency_hz"] = np.array([r.config.operating.mesh_frequency_hz for r in res])
     dyn = [getattr(r, "dynamics", r) for r in res]
     arrays["cycle_position"] = np.asarray(dyn[0].cycle_position)
     for k in HISTORY_KEYS:
@@ -80,6 +103,7 @@ def write_npz(sweep: SweepResult, path) -> None:
     if all(hasattr(r, "pairs") for r in res):
         for k in PAIR_KEYS:
             arrays["pair_" + k] = np.stack([np.asarray(getattr(r.pairs, k)) for r in res])
+    ok = [not isinstance(r, FailedPoint) for r in sweep.results]
     for k in ("dte_rms_m", "fby_rms_n", "fbx_rms_n", "contact_loss", "residual", "converged", "iterations"):
-        arrays[k] = sweep.column(k)
+        arrays[k] = sweep.column(k)[ok]
     np.savez_compressed(path, **arrays)

@@ -18,7 +18,7 @@ import numpy as np
 
 from tribodyn.core.config import Config, Roughness, load_config
 from tribodyn.core.geometry import mesh_geometry
-from tribodyn.core.study import coupled_point, coupled_sweep
+from tribodyn.core.study import FailedPoint, coupled_point, coupled_sweep
 from tribodyn.core.sweep import progress_bar, sweep_frequencies
 
 ROUGHNESS_UM = (0.0, 0.3, 0.66)
@@ -55,7 +55,9 @@ def _cfg(base: Config, rq_um: float = 0.0, t_c: float = 90.0, f_hz: float | None
 def _rows(sweep) -> dict:
     keys = ("mesh_frequency_hz", "dte_rms_m", "fby_rms_n", "fbx_rms_n", "contact_loss", "converged", "iterations",
             "residual", "cm_max_ns_per_m")
-    return {k: [float(r[k]) for r in sweep.rows] for k in keys}
+    out = {k: [float(r[k]) for r in sweep.rows] for k in keys}
+    out["error"] = [r.get("error", "") for r in sweep.rows]
+    return out
 
 
 def _pair_hist(res) -> dict:
@@ -102,9 +104,15 @@ def compute(plan: Plan, workers: int, log=sys.stderr) -> dict:
             for rq in hist_rq:
                 jobs[f"3000_{rq}_{t_c:g}"] = _cfg(base, rq, t_c, 3000.0)
         log.write(f"time histories: {len(jobs)} points\n")
-        futs = {k: pool.submit(coupled_point, c) for k, c in jobs.items()}
+        futs = {k: pool.submit(coupled_point, c, None, True) for k, c in jobs.items()}
+        data["errors"] = {}
         for k, fut in futs.items():
-            data["histories"][k] = _pair_hist(fut.result())
+            r = fut.result()
+            if isinstance(r, FailedPoint):
+                data["errors"][k] = r.error
+                log.write(f"  {k}: solver failed: {r.error}\n")
+            else:
+                data["histories"][k] = _pair_hist(r)
     return data
 
 
@@ -113,7 +121,7 @@ def compute(plan: Plan, workers: int, log=sys.stderr) -> dict:
 def _peak(f, y, lo, hi):
     f, y = np.asarray(f), np.asarray(y)
     m = (f >= lo) & (f <= hi)
-    i = int(np.argmax(np.where(m, y, -np.inf)))
+    i = int(np.argmax(np.where(m & np.isfinite(y), y, -np.inf)))
     return float(f[i]), float(y[i])
 
 
@@ -148,7 +156,7 @@ def claims(data: dict) -> list[dict]:
     fy2, _ = _peak(sm["mesh_frequency_hz"], sm["fby_rms_n"], 2200, 3500)
     add("Fby rms peaks at 1450 and 3000 Hz (smooth)", f"{fy1:.0f}, {fy2:.0f} Hz", "1450, 3000 Hz",
         "+-max(5%, one step)", near(fy1, 1450) and near(fy2, 3000))
-    cl = max(max(sw[k]["contact_loss"]) for k in sw)
+    cl = max(float(np.nanmax(sw[k]["contact_loss"])) for k in sw)
     add("No apparent separation (contact loss) at 340 N m", f"max contact-loss fraction {cl:.2f}", "none", "== 0",
         cl == 0.0)
     i17 = int(np.argmin(np.abs(np.asarray(sm["mesh_frequency_hz"]) - 1700)))
@@ -334,8 +342,17 @@ def markdown(data: dict, rows: list[dict], figs: list[Path], cmd: str) -> str:
     n_pass = sum(r["pass"] is True for r in rows)
     n_done = sum(r["pass"] is not None for r in rows)
     lines += ["", f"{n_pass} of {n_done} computed claims pass; {len(rows) - n_done} not computed.", ""]
-    conv = [all(s["converged"]) for s in data["sweeps"].values()]
-    lines += [f"All sweep points converged (Eq. 12 < 1e-5): {all(conv)}.", ""]
+    n_pts = sum(len(s["converged"]) for s in data["sweeps"].values())
+    n_conv = sum(sum(bool(c) for c in s["converged"]) for s in data["sweeps"].values())
+    lines += [f"Sweep points converged (Eq. 12 < 1e-5): {n_conv} of {n_pts}.", ""]
+    errs = dict(data.get("errors", {}))
+    for key, s in data["sweeps"].items():
+        for f, e in zip(s["mesh_frequency_hz"], s.get("error", [])):
+            if e:
+                errs[f"sweep Rq {key} um, {f:.0f} Hz"] = e
+    if errs:
+        lines += ["Points whose solver failed (left out of the claims above, which then read 'not computed'):", ""]
+        lines += [f"- {k}: {v}" for k, v in errs.items()] + [""]
     if data.get("timing_s"):
         lines.append("Timing: " + ", ".join(f"{k} {v:.0f} s" for k, v in data["timing_s"].items()) + ".")
         lines.append("")
