@@ -322,7 +322,9 @@ def figures(data: dict, out: Path) -> list[Path]:
     ax = ax[0]
     for i, rq in enumerate(hist_rq):
         for t_c in TEMPERATURES:
-            e = h[f"3000_{rq}_{t_c:g}"]
+            e = h.get(f"3000_{rq}_{t_c:g}")
+            if e is None:       # that point's solver failed: listed in the report
+                continue
             ax[i].plot(e["engagement_position"], e["engagement_cm"], label=f"{t_c:g} C")
         ax[i].axvline(h[f"3000_{rq}_90"]["pitch_position"], color="grey", lw=0.8)
         ax[i].set_title(f"cm along the engagement, 3000 Hz, {'smooth' if rq == '0.0' else 'Rq 0.66 um'}", fontsize=9)
@@ -339,6 +341,9 @@ def markdown(data: dict, rows: list[dict], figs: list[Path], cmd: str) -> str:
     for r in rows:
         verdict = "not computed" if r["pass"] is None else ("pass" if r["pass"] else "**fail**")
         lines.append(f"| {r['claim']} | {r['tribodyn']} | {r['paper']} | {r['tolerance']} | {verdict} |")
+    lines += ["", "Peaks are read on the sweep's own grid: a 100 Hz grid can step over narrow jump regions. The "
+              "uncoupled 10 Hz sweeps up and down (docs/results/README.md) resolve the first peak at 1430 Hz "
+              "(26.2 um, with separation), larger than the 3000 Hz one."]
     n_pass = sum(r["pass"] is True for r in rows)
     n_done = sum(r["pass"] is not None for r in rows)
     lines += ["", f"{n_pass} of {n_done} computed claims pass; {len(rows) - n_done} not computed.", ""]
