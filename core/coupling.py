@@ -18,13 +18,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import Config
+from .dynamics import mesh_force_residual  # Eq. 12 (re-exported for the ROS nodes)
 from .exchange import PairKinematics, PairLubrication
 
 
-def dynamics_step(cfg: Config, lubrication: PairLubrication | None, previous=None):
-    """Periodic steady state for given friction/damping -> (DynamicsResult, PairKinematics)."""
+def dynamics_step(cfg: Config, lubrication: PairLubrication | None, previous=None, initial_state=None):
+    """Periodic steady state for given friction/damping -> (DynamicsResult, PairKinematics).
+    Starts from `previous` (a DynamicsResult) if given, else from `initial_state`."""
     from .dynamics import pair_kinematics, solve_periodic
-    initial = None if previous is None else previous.initial_state
+    initial = initial_state if previous is None else previous.initial_state
     result = solve_periodic(cfg, lubrication, initial_state=initial)
     return result, pair_kinematics(cfg, result)
 
@@ -35,13 +37,6 @@ def ehl_step(cfg: Config, kin: PairKinematics, snapshots: int = 0, progress=None
     eng = solve_engagement(kin, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl,
                            snapshots=snapshots, progress=progress)
     return eng, eng.to_lubrication(kin.engagement_position)
-
-
-def mesh_force_residual(wm_new, wm_old) -> float:
-    """Eq. 12: sum |Wm^k - Wm^(k-1)| / sum |Wm^k| over the mesh positions of one cycle."""
-    wm_new, wm_old = np.asarray(wm_new, float), np.asarray(wm_old, float)
-    den = float(np.sum(np.abs(wm_new)))
-    return float(np.sum(np.abs(wm_new - wm_old)) / den) if den > 0 else float("inf")
 
 
 def relax(new: PairLubrication, old: PairLubrication | None, relaxation: float) -> PairLubrication:
@@ -127,9 +122,7 @@ def pair_histories(dyn, lub: PairLubrication, engagement=None) -> PairHistories:
 
 def solve_uncoupled(cfg: Config, initial_state=None) -> CoupledResult:
     """Dynamics alone (Fs = Fr = cm = 0), in the same result type."""
-    from .dynamics import pair_kinematics, solve_periodic
-    dyn = solve_periodic(cfg, None, initial_state=initial_state)
-    kin = pair_kinematics(cfg, dyn)
+    dyn, kin = dynamics_step(cfg, None, initial_state=initial_state)
     lub = PairLubrication.zero(kin.engagement_position)
     return CoupledResult(True, 0, (), cfg.coupling.tolerance, dyn, kin, None, lub, pair_histories(dyn, lub),
                          cfg, coupled=False)
@@ -140,9 +133,7 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None) -> CoupledResu
 
     progress(iteration, residual) is called after every EHL feedback."""
     opts = cfg.coupling
-    from .dynamics import pair_kinematics, solve_periodic
-    dyn = solve_periodic(cfg, None, initial_state=initial_state)
-    kin = pair_kinematics(cfg, dyn)
+    dyn, kin = dynamics_step(cfg, None, initial_state=initial_state)
     lub: PairLubrication | None = None
     eng = None
     history: list[float] = []
