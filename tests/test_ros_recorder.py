@@ -23,7 +23,7 @@ def _record_a_replay(env, out, stop_signal):
     rec = start([*REC, "-p", f"output:={out}", "-p", f"topics:={TOPICS}", "-p", "flush_period_s:=0.5"], env)
     try:
         p = run([PY, "-m", "tribodyn", "replay", str(REFERENCE), "--rate", "0.05", "--linger", "0.5", "--json",
-                 "--wait-subscribers", "1", "--wait-topic", "/tribodyn/sensors",
+                 "--wait-subscribers", "1",   # every topic matched: no discovery race on the first messages
                  "--topics", "/tribodyn/sensors", "/tribodyn/dte", "/tribodyn/bearing1/wrench",
                  "/tribodyn/bearing2/wrench", "/clock"], env, timeout=120)
         sent = json.loads(p.stdout.strip().splitlines()[-1])["messages"]

@@ -80,7 +80,12 @@ def run(args):
             end = time.monotonic() + args.wait_timeout
             watch = [p for p in pubs.values() if not args.wait_topic or p.topic_name == args.wait_topic]
             while time.monotonic() < end and not rc.Stop.requested and \
-                    max((p.get_subscription_count() for p in watch), default=0) < args.wait_subscribers:
+                    min((p.get_subscription_count() for p in watch), default=0) < args.wait_subscribers:
+                rclpy.spin_once(node, timeout_sec=0.05)
+            # the publisher sees the match before the reader side has finished discovery: give it a moment,
+            # or a best-effort reader misses the first messages
+            settle = time.monotonic() + 0.5
+            while time.monotonic() < settle:
                 rclpy.spin_once(node, timeout_sec=0.05)
         say(f"replay: {path} ({sum(summary.statistics.channel_message_counts.get(c, 0) for c in pubs)} messages "
             f"on {len(pubs)} topics) at rate {rate:g}")
@@ -126,8 +131,9 @@ def register(sub):
     p.add_argument("--rate", type=float, default=1.0, metavar="X", help="playback speed (default 1; 0: max)")
     p.add_argument("--topics", nargs="*", metavar="TOPIC", help="replay only these topics")
     p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
-                   help="wait until a topic has N subscribers before starting (at most --wait-timeout)")
-    p.add_argument("--wait-topic", default="", metavar="TOPIC", help="the topic --wait-subscribers watches")
+                   help="wait until every replayed topic (or --wait-topic) has N subscribers before starting "
+                        "(at most --wait-timeout)")
+    p.add_argument("--wait-topic", default="", metavar="TOPIC", help="watch only this topic for --wait-subscribers")
     p.add_argument("--wait-timeout", type=float, default=10.0, metavar="S")
     p.add_argument("--linger", type=float, default=1.0, metavar="S", help="stay up after the last message [s]")
     p.add_argument("--json", action="store_true", help="print one JSON object (progress goes to stderr)")
