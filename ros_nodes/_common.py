@@ -110,6 +110,9 @@ def coupling_module(name: str | None = None):
 SOLUTION_SIGNALS = ("fbx1_n", "fby1_n", "fbx2_n", "fby2_n", "dte_m")
 
 
+SIGNAL_LIMIT = 1e30   # far beyond any force [N] or DTE [m]; keeps the stream's arithmetic finite
+
+
 def check_solution(msg) -> str:
     """'' if a SolutionSummary's periodic response is usable (streamed, plotted), else why not:
     a malformed one must neither crash a node nor go out as samples."""
@@ -125,6 +128,8 @@ def check_solution(msg) -> str:
             return f"{name} has length {a.size}, cycle_position {tau.size}"
         if not np.all(np.isfinite(a)):
             return f"{name} holds non-finite values"
+        if np.any(np.abs(a) > SIGNAL_LIMIT):     # interpolation of such values overflows to inf
+            return f"{name} holds values beyond +-{SIGNAL_LIMIT:g} (allowed: |value| <= {SIGNAL_LIMIT:g})"
     return ""
 
 
