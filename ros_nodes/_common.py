@@ -57,7 +57,10 @@ RELIABLE_STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, re
                                  durability=DurabilityPolicy.VOLATILE)
 STREAM_RELIABILITY = {"best_effort": STREAM_QOS, "reliable": RELIABLE_STREAM_QOS}
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
-DIAG_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE)
+# transient-local: a reader matched late (discovery under load, a recorder restarted) still gets each
+# node's last 64 statuses; volatile readers (rqt, the aggregator) stay compatible
+DIAG_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 # topic (absolute) -> (type "pkg/msg/Type", QoS). The recorder and replay use this table.
 TOPICS = {
