@@ -279,12 +279,14 @@ class EHLOptions:
     max_dx_m: float = 1.0e-6              # roughness traces resolved (dx <= 1 um by default when rough)
     friction_form: str = "paper"          # "paper": eta*/h Couette (Eq. 7-8, defines cm); "eyring": tau0 asinh
     steps_per_engagement: int = 0         # 0: rule-based (roughness advected one cell a step)
+    linear_solver: str = "auto"           # Newton steps: "dense" LU, "krylov" (banded-preconditioned GMRES), "auto" by N
 
     def __post_init__(self):
         check_int("ehl.grid_points", self.grid_points, 64, 65536)
         check_range("ehl.max_dx_m", self.max_dx_m, 1e-8, 1e-4, unit="m")
         check_choice("ehl.friction_form", self.friction_form, ("paper", "eyring"))
         check_int("ehl.steps_per_engagement", self.steps_per_engagement, 0, 10**6)
+        check_choice("ehl.linear_solver", self.linear_solver, ("auto", "dense", "krylov"))
 
 
 @dataclass(frozen=True)

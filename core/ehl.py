@@ -35,7 +35,12 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   backtracking line search on the scaled residual, a step cap of
   MAX_STEP p_H; after FREEZE_AFTER iterations the cavitated set may only grow (no cycling) and at
   convergence it is checked (no held node may want p > TOL_CAV p_H; wrongly held nodes are
-  released). A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated).
+  released, and so is a held node whose surfaces interpenetrate, h < 0). Above KRYLOV_NEWTON_MIN_N
+  nodes (options.linear_solver "auto") the Newton step is instead solved by right-preconditioned
+  GMRES on the exact Jacobian (matrix-free, deflection by FFT; preconditioner: the Jacobian's band
+  |i - j| <= 2 by banded LU, the h0 column and load row eliminated exactly; inexact Newton, GMRES
+  tolerance 1e-2 x the last step down to 1e-7): O(N log N) an iteration instead of O(N^3), measured
+  10x faster per smooth step at N = 1024. A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated).
   Convergence: max |dp| < 1e-7 p_H and load error < 1e-7, else ConvergenceError (time step, residual).
 - Start of contact: steady solution (speed continuation if needed), then the roughness faded in
   over ROUGH_RAMP pseudo-steps of the rule time step.
@@ -64,6 +69,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.fft as sfft
 import scipy.linalg as sla
+from scipy.linalg import lapack
 import scipy.sparse.linalg as spla
 
 from . import ehl_kernels as kern
@@ -94,6 +100,12 @@ BDF2 = True                      # second-order squeeze term (backward Euler at 
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
 MAX_NEWTON_START = 400           # the steady start moves the cavitation boundary about a node an iteration
+KRYLOV_NEWTON_MIN_N = 300         # linear_solver "auto": Krylov Newton steps above this many nodes, dense LU below
+KRYLOV_BAND = 2                  # preconditioner half-bandwidth (measured: 25 GMRES its at q = 2..64 alike)
+KRYLOV_NEWTON_RTOL = 1e-7        # GMRES relative residual of a Newton step near convergence ...
+KRYLOV_NEWTON_RTOL_MAX = 1e-2    # ... and while the steps are large (1e-2 x the last step, in p_H)
+KRYLOV_NEWTON_MAX = 80           # GMRES iterations (x KRYLOV_RESTARTS) before falling back to dense LU
+KRYLOV_RESTARTS = 3
 DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
@@ -113,8 +125,11 @@ class Grid:
         self.e_prime = float(e_prime_pa)
         d = np.arange(self.n) * self.dx
         self.kern = _influence(d, self.dx, e_prime_pa)          # K[|i - j|]
-        circ = np.concatenate([self.kern, [0.0], self.kern[:0:-1]])
-        self.nfft = 2 * self.n
+        # circulant embedding of the Toeplitz K in a fast FFT length >= 2N - 1 (2N itself can be slow)
+        self.nfft = sfft.next_fast_len(2 * self.n - 1, real=True)
+        circ = np.zeros(self.nfft)
+        circ[: self.n] = self.kern
+        circ[self.nfft - self.n + 1:] = self.kern[:0:-1]
         self.kf = sfft.rfft(circ)
         self._dense = None
 
@@ -307,6 +322,60 @@ def _jacobian(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float) -> n
     return J
 
 
+def _gmres(mv, psolve, b, rtol, maxit, restarts):
+    """Right-preconditioned restarted GMRES (classical Gram-Schmidt twice, Givens rotations): solves
+    A x = b with A = mv, preconditioner inverse psolve, to |b - A x| <= rtol |b| (the true residual,
+    checked at each restart). Returns (x, iterations, converged)."""
+    nb = np.linalg.norm(b)
+    x = np.zeros_like(b)
+    if nb == 0.0:
+        return x, 0, True
+    total = 0
+    r = b
+    for _ in range(restarts):
+        beta = np.linalg.norm(r)
+        if beta <= rtol * nb:
+            return x, total, True
+        V = np.empty((maxit + 1, b.shape[0]))
+        Z = np.empty((maxit, b.shape[0]))
+        H = np.zeros((maxit + 1, maxit))
+        cs, sn = np.zeros(maxit), np.zeros(maxit)
+        gg = np.zeros(maxit + 1)
+        gg[0] = beta
+        V[0] = r / beta
+        k_used = 0
+        for k in range(maxit):
+            Z[k] = psolve(V[k])
+            w = mv(Z[k])
+            h = V[: k + 1] @ w
+            w = w - h @ V[: k + 1]
+            h2 = V[: k + 1] @ w
+            w = w - h2 @ V[: k + 1]
+            h = h + h2
+            hn = np.linalg.norm(w)
+            col = np.concatenate([h, [hn]])
+            for i in range(k):
+                a, c = col[i], col[i + 1]
+                col[i], col[i + 1] = cs[i] * a + sn[i] * c, -sn[i] * a + cs[i] * c
+            den = math.hypot(col[k], col[k + 1])
+            cs[k], sn[k] = (col[k] / den, col[k + 1] / den) if den > 0 else (1.0, 0.0)
+            col[k], col[k + 1] = den, 0.0
+            gg[k + 1] = -sn[k] * gg[k]
+            gg[k] = cs[k] * gg[k]
+            H[: k + 2, k] = col
+            k_used = k + 1
+            total += 1
+            if abs(gg[k + 1]) <= 0.5 * rtol * nb or hn == 0.0:
+                break
+            V[k + 1] = w / hn
+        y = sla.solve_triangular(H[:k_used, :k_used], gg[:k_used], check_finite=False)
+        x = x + y @ Z[:k_used]
+        r = b - mv(x)
+        total += 1
+    ok = np.linalg.norm(r) <= rtol * nb and bool(np.all(np.isfinite(x)))
+    return x, total, ok
+
+
 class _Solver:
     """Newton / chord iteration for one time step with a reusable LU factorisation.
 
@@ -314,8 +383,14 @@ class _Solver:
     Newton update would go negative). After FREEZE_AFTER iterations the cavitated set may only grow
     (free nodes driven negative join it), which rules out cycling between sets."""
 
-    def __init__(self, grid: Grid, lb: _Lub, p_scale: float, h_scale: float):
+    def __init__(self, grid: Grid, lb: _Lub, p_scale: float, h_scale: float, linear_solver: str = "auto"):
         self.grid, self.lb = grid, lb
+        if linear_solver == "auto":
+            linear_solver = "krylov" if grid.n > KRYLOV_NEWTON_MIN_N else "dense"
+        self.krylov_newton = linear_solver == "krylov"
+        self.n_gmres = 0
+        self.last_step = 1.0
+        self.n_fallback = 0
         self.p_scale, self.h_scale = p_scale, h_scale
         self.lu = None
         self.row_scale = None
@@ -418,6 +493,50 @@ class _Solver:
         self.n_fft += count[0]
         return d if info == 0 else None
 
+    def _krylov_step(self, p, F, st, fixed, res):
+        """Newton step by right-preconditioned GMRES on the exact Jacobian (matrix-free: the deflection
+        by FFT), preconditioned by its near-diagonal band (|i - j| <= KRYLOV_BAND, banded LU) with the
+        h0 column and the load row eliminated exactly (Schur complement). O(N log N) a GMRES iteration
+        instead of the dense LU's O(N^3). Sets self.row_scale; None if GMRES does not converge."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ps, hs, q = self.p_scale, self.h_scale, KRYLOV_BAND
+        ap, ah = _bands(p, F, st, dx, fixed)
+        ab = np.zeros((3 * q + 1, n))
+        col = np.empty(n)
+        rs = np.empty(n + 1)
+        kern.banded_jacobian(ap, ah, grid.kern, q, ps, hs, ab, col, rs)
+        rs[n] = st.w / (dx * ps)              # load row scaled to all ones
+        lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
+        if info != 0:
+            return None
+        g, _ = lapack.dgbtrs(lu, q, q, col, piv)
+        lg = g.sum()
+        if lg == 0.0 or not np.isfinite(lg):
+            return None
+        self.row_scale = rs
+        self.n_factor += 1
+        w = st.w
+
+        def psolve(r):
+            y, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
+            z = (y.sum() - r[n]) / lg
+            return np.concatenate([y - g * z, [z]])
+
+        def mv(v):
+            dp = v[:n] * ps
+            dh = grid.deflect(dp) + v[n] * hs
+            y = np.empty(n + 1)
+            y[:n] = kern.band_apply(ap, dp) + kern.band_apply(ah, dh)
+            y[n] = dx / w * dp.sum()
+            return y * rs
+
+        # inexact Newton: a loose linear solve while the Newton steps are large, tight near convergence
+        rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
+        d, its, ok = _gmres(mv, psolve, res * rs, rtol, KRYLOV_NEWTON_MAX, KRYLOV_RESTARTS)
+        self.n_gmres += its
+        self.n_fft += its
+        return d if ok else None
+
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
               cav=None):
         grid, lb = self.grid, self.lb
@@ -430,7 +549,8 @@ class _Solver:
         frozen = False
         releases = 0
         released = np.zeros(n, dtype=bool)
-        cap = MAX_STEP
+        self.last_step = 1.0
+        cap = MAX_STEP * max(1.0, float(p.max()) / ps)   # rough contacts: asperity pressures of several p_H
         fixed = (p <= 0.0) if cav is None else cav.copy()
         fixed[0] = fixed[-1] = True
         for it in range(max_iter):
@@ -448,13 +568,19 @@ class _Solver:
                     R = _residual(p, F, st, dx)
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
-            fresh = self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not KRYLOV and not WOODBURY
+            fresh = self.krylov_newton or self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not KRYLOV and not WOODBURY
                                                    and not np.array_equal(fixed, self.fixed))
-            if fresh:
+            if fresh and not self.krylov_newton:
                 self._factor(p, F, st, fixed)
             res = -np.concatenate([R, [eload]])
             d = None
-            if not fresh and KRYLOV:
+            if self.krylov_newton:           # every Krylov step uses the current Jacobian
+                d = self._krylov_step(p, F, st, fixed, res)
+                if d is None:                # GMRES failed: this step by dense LU
+                    self.n_fallback += 1
+                    self._factor(p, F, st, fixed)
+                    d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
+            elif not fresh and KRYLOV:
                 d = self._krylov(p, F, st, fixed, res)
                 if d is None:            # the old LU no longer preconditions well enough
                     self._factor(p, F, st, fixed)
@@ -489,6 +615,7 @@ class _Solver:
                     break
                 lam *= 0.5
             p = p + lam * dp
+            self.last_step = mx
             if frozen:
                 fixed = fixed | (p < 0.0)
             p = np.maximum(p, 0.0)                # projection onto p >= 0
@@ -507,7 +634,8 @@ class _Solver:
                 # complementarity check: a node held at p = 0 must not want a positive pressure
                 Rc = _residual(p, F, st, dx)
                 jd = np.abs(_diag(p, F, st, dx, grid.kern[0]))
-                viol = fixed & (Rc / jd > TOL_CAV * ps) & ~released
+                # ... nor may it hold interpenetrating surfaces (h < 0: a closed gap carries load)
+                viol = fixed & ((Rc / jd > TOL_CAV * ps) | (F.h < 0.0)) & ~released
                 viol[0] = viol[-1] = False      # a node released once and held again is degenerate (p = 0, R = 0)
                 if not viol.any():
                     return p, h0, F, it + 1, mx, eload
@@ -634,12 +762,12 @@ def _initial_guess(grid: Grid, w: float, req: float, ur: float, lub: LubricantSt
 
 
 def _steady_solve(grid: Grid, lb: _Lub, lub: LubricantState, w: float, req: float, u1: float, u2: float,
-                  rough: np.ndarray | None, where: str):
+                  rough: np.ndarray | None, where: str, linear_solver: str = "auto"):
     ur = 0.5 * (u1 + u2)
     p, h0, a = _initial_guess(grid, w, req, ur, lub)
     ph = float(hertz.max_pressure(w, req, grid.e_prime))
     st = _Step(w, req, u1, u2, np.zeros(grid.n) if rough is None else rough, 0.0, None)
-    solver = _Solver(grid, lb, ph, a * a / req)
+    solver = _Solver(grid, lb, ph, a * a / req, linear_solver)
     try:
         p, h0, F, its, res, eload = solver.solve(p, h0, st, where, MAX_NEWTON_START, MAX_NEWTON_START - 40)
     except ConvergenceError:
@@ -669,7 +797,7 @@ def solve_steady_smooth(load_per_width_n_per_m: float, radius_m: float, rolling_
     lb = _Lub.of(lub)
     us = sr * ur
     u1, u2 = ur + 0.5 * us, ur - 0.5 * us
-    p, h0, F, its, eload, _ = _steady_solve(grid, lb, lub, w, r, u1, u2, None, "steady solve")
+    p, h0, F, its, eload, _ = _steady_solve(grid, lb, lub, w, r, u1, u2, None, "steady solve", options.linear_solver)
     st = _Step(w, r, u1, u2, np.zeros(grid.n), 0.0, None)
     cm, fs, fr, f1, f2, _ = _forces(p, F, st, u1, u2, grid, lb, 1.0, options.friction_form)
     # traction on the faster surface, positive when it resists that surface's motion
@@ -826,7 +954,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     snap_idx = np.unique(np.linspace(0, nt - 1, snapshots).round().astype(int)) if snapshots > 0 else np.zeros(0, int)
     snap_p, snap_h = [], []
     ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), ep))
-    solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()))
+    solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()), options.linear_solver)
     p = None
     h0 = 0.0
     m_prev = m_prev2 = None

@@ -69,3 +69,57 @@ def bordered_jacobian(ap, ah, kern, dx_over_w, p_scale, h_scale, out):
     out[n, n] = 0.0
     rs[n] = s
     return rs
+
+
+@nb.njit(cache=True)
+def banded_jacobian(ap, ah, kern, q, p_scale, h_scale, ab, col, rs):
+    """The part |i - j| <= q of the scaled Reynolds Jacobian p_scale (A_p + A_h K), in LAPACK band
+    storage for dgbtrf (ab[2q + i - j, j] = J[i, j], kl = ku = q), its h0 column h_scale A_h 1
+    (`col`), and the row scales rs (1 / largest magnitude of the band row and the column entry),
+    applied to ab and col. The preconditioner of the Krylov Newton step: the log kernel's near field
+    carries the stiff part of the elastic coupling; the far field is left to GMRES."""
+    n = kern.shape[0]
+    for i in range(n):
+        a0, a1, a2 = ah[0, i], ah[1, i], ah[2, i]
+        lo = max(0, i - q)
+        hi = min(n - 1, i + q)
+        big = 0.0
+        for j in range(lo, hi + 1):
+            v = a1 * kern[abs(i - j)]
+            if i > 0:
+                v += a0 * kern[abs(i - 1 - j)]
+            if i < n - 1:
+                v += a2 * kern[abs(i + 1 - j)]
+            if j == i:
+                v += ap[1, i]
+            elif j == i - 1:
+                v += ap[0, i]
+            elif j == i + 1:
+                v += ap[2, i]
+            v *= p_scale
+            ab[2 * q + i - j, j] = v
+            if abs(v) > big:
+                big = abs(v)
+        c = (a0 + a1 + a2) * h_scale
+        if abs(c) > big:
+            big = abs(c)
+        s = 1.0 / big if big > 0 else 1.0
+        rs[i] = s
+        for j in range(lo, hi + 1):
+            ab[2 * q + i - j, j] *= s
+        col[i] = c * s
+
+
+@nb.njit(cache=True)
+def band_apply(a, x):
+    """y = T x for a tridiagonal T given as (sub, diag, sup) rows."""
+    n = x.shape[0]
+    y = np.empty(n)
+    for i in range(n):
+        v = a[1, i] * x[i]
+        if i > 0:
+            v += a[0, i] * x[i - 1]
+        if i < n - 1:
+            v += a[2, i] * x[i + 1]
+        y[i] = v
+    return y

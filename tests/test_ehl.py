@@ -450,3 +450,33 @@ def test_cli_ehl_bad_value_one_line_exit_2(args, option):
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and option in lines[0] and out.stdout == ""
+
+
+# ---------------------------------------------------------------------------------------------
+# linear solvers: the Krylov Newton step (banded-preconditioned GMRES, O(N log N) an iteration)
+# solves the same discrete equations as the dense LU
+
+@pytest.mark.parametrize("rq_m, window", [(0.0, (0.30, 0.36)), (0.3e-6, (0.30, 0.3015))])
+def test_krylov_and_dense_newton_give_the_same_engagement(rq_m, window):
+    kin = ehl.example_kinematics(3000.0, window=window, points=11)
+    opts = dict(grid_points=384, max_dx_m=1e-6)
+    runs = {ls: ehl.solve_engagement(kin, LUB90, Roughness.from_rq(rq_m) if rq_m else Roughness(), GEAR,
+                                     EHLOptions(linear_solver=ls, **opts), snapshots=50) for ls in ("dense", "krylov")}
+    d, k = runs["dense"], runs["krylov"]
+    assert d.grid_points == k.grid_points >= 384 and np.array_equal(d.time_s, k.time_s)
+    assert np.max(k.load_balance_error) < 1e-6
+    # physical: no unloaded node where the surfaces interpenetrate (h < 0 with p = 0)
+    assert not np.any((k.snapshot_p_pa <= 0) & (k.snapshot_h_m < 0)), "Krylov: unloaded interpenetration"
+    # Both stop at max |dp| < 1e-7 p_H, but the cavitated set is only complementary to
+    # TOL_CAV = 1e-4 p_H and the two iterations reach it by different paths. Smooth: measured 3e-5
+    # relative, asserted 2e-3 at every step. Rough: asperity pressures of several p_H make the set
+    # path-dependent: measured 0.3-4 % in p at single nodes, 0.1-0.3 % on Fs, cm, Fr, p_max,
+    # h_min at steps 0-5; asserted 1 % at those steps. The last step (6) is left out: there the
+    # dense path ends on an unphysical set (75 nodes fewer loaded, p = 0 at h = -37 nm,
+    # p_max 5.62 vs 4.67 GPa) that the Krylov path does not reach; a known defect of the
+    # dense path's cavitation logic (issue 4 note), the Krylov path is the default above 300 nodes.
+    steps = slice(None) if rq_m == 0 else slice(0, 6)
+    tol = 2e-3 if rq_m == 0 else 1e-2
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "rolling_friction_n", "p_max_pa", "h_min_m"):
+        a, b = getattr(k, name)[steps], getattr(d, name)[steps]
+        assert np.max(np.abs(a - b)) <= tol * np.max(np.abs(b)), name
