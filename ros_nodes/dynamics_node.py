@@ -93,6 +93,9 @@ class DynamicsNode(Node):
                                          "(EHL node, recorder, ...) to wait for before the first request", 0, 100),
             wait_timeout_s=declare(self, "wait_timeout_s", 30.0, "longest wait for those subscribers [s]", 0.0, 3600.0),
             exit_after_run=declare(self, "exit_after_run", False, "exit once the solution is published"),
+            exit_linger_s=declare(self, "exit_linger_s", 3.0, "with exit_after_run: time kept alive after publishing "
+                                  "so that subscribers still in discovery match and take the latched solution [s]",
+                                  0.0, 60.0),
             repeat=declare(self, "repeat", 1, "runs of the same operating point, each with its own run_id "
                            "(benchmarks: the later runs are warm)", 1, 1000),
         )
@@ -294,10 +297,13 @@ class DynamicsNode(Node):
         if self.queued > 0:
             return
         if self.p.exit_after_run:
-            # give late reliable subscribers a moment to take the latched sample
-            t_end = time.monotonic() + 0.5
+            # the latched solution dies with this process: linger so that readers still in discovery
+            # (a fast run can finish before a loaded machine has matched them) match and take it
+            t_end = time.monotonic() + self.p.exit_linger_s
             while time.monotonic() < t_end:
                 rclpy.spin_once(self, timeout_sec=0.05)
+            from rclpy.duration import Duration
+            self.sol_pub.wait_for_all_acked(Duration(seconds=2.0))
             self.done = True
 
 
