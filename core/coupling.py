@@ -128,10 +128,11 @@ def solve_uncoupled(cfg: Config, initial_state=None) -> CoupledResult:
                          cfg, coupled=False)
 
 
-def solve_coupled(cfg: Config, progress=None, initial_state=None) -> CoupledResult:
+def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=None) -> CoupledResult:
     """The Fig. 3 loop. Never marks a result converged unless the Eq. 12 residual < tolerance.
 
-    progress(iteration, residual) is called after every EHL feedback."""
+    progress(iteration, residual) is called after every EHL feedback; ehl_progress(iteration, step,
+    n_steps) after every EHL time step (long rough engagements)."""
     opts = cfg.coupling
     dyn, kin = dynamics_step(cfg, None, initial_state=initial_state)
     lub: PairLubrication | None = None
@@ -139,7 +140,8 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None) -> CoupledResu
     history: list[float] = []
     converged = False
     for k in range(1, opts.max_iterations + 1):
-        eng, lub_new = ehl_step(cfg, kin)
+        step_cb = None if ehl_progress is None else (lambda i, n, k=k: ehl_progress(k, i, n))
+        eng, lub_new = ehl_step(cfg, kin, progress=step_cb)
         lub = relax(lub_new, lub, opts.relaxation)
         dyn_new, kin = dynamics_step(cfg, lub, previous=dyn)
         r = mesh_force_residual(dyn_new.mesh_force_n, dyn.mesh_force_n)

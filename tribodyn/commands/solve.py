@@ -21,13 +21,45 @@ def run(args):
             print("tribodyn solve: error: the coupled solver is not available yet (it lands with the coupling "
                   "issue); use --uncoupled", file=sys.stderr)
             return 2
-        summary = solve_coupled(cfg).summary()
+        summary = solve_coupled(cfg, progress=_iteration_report(sys.stderr),
+                                ehl_progress=_step_bar(sys.stderr)).summary()
     if args.json:
         emit_json(summary)
     else:
         for k, v in summary.items():
             print(f"{k} = {v}")
     return 0 if summary.get("converged", False) else 3
+
+
+def _step_bar(stream, width: int = 30, every_s: float = 1.0):
+    """EHL time steps of the current iteration on stderr: redrawn in place on a terminal, a line
+    every 10 % in a log; at most once a second either way."""
+    import time
+    tty = stream.isatty()
+    state = {"t": 0.0, "decile": -1}
+
+    def cb(iteration, i, n):
+        now = time.monotonic()
+        decile = (10 * i) // n
+        if tty and (now - state["t"] >= every_s or i == n):
+            k = int(round(width * i / n))
+            stream.write(f"\r  EHL iteration {iteration}: [{'#' * k}{' ' * (width - k)}] step {i}/{n}" + ("\n" if i == n else ""))
+            stream.flush()
+            state["t"] = now
+        elif not tty and decile != state["decile"] and (decile > state["decile"]):
+            state["decile"] = decile
+            stream.write(f"  EHL iteration {iteration}: step {i}/{n} ({10 * decile} %)\n")
+            stream.flush()
+        if i == n:
+            state["decile"] = -1
+    return cb
+
+
+def _iteration_report(stream):
+    def cb(k, residual):
+        stream.write(f"  iteration {k}: Eq. 12 residual {residual:.3e}\n")
+        stream.flush()
+    return cb
 
 
 def register(sub):
