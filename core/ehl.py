@@ -917,31 +917,42 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         BDF2 (3 m^n - 4 m^(n-1) + m^(n-2)) / (2 dt) is written as (m^n - m_hist) * 1.5 / dt."""
         where = f"time step {k} (t = {t[k]:.6e} s)"
         err = None
-        for depth in range(MAX_SPLIT + 1):
-            nsub = 2**depth
-            try:
-                pp, hh, mm, cc = p, h0, m_prev, cav
-                its_tot = 0
-                for j in range(1, nsub + 1):
-                    a = j / nsub
-                    if nsub == 1 and m_prev2 is not None and BDF2:
-                        idt, mh = 1.5 / dt, (4.0 * mm - m_prev2) / 3.0
-                    else:
-                        idt, mh = nsub / dt, mm
-                    st = _Step(W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
-                               U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
-                               rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
-                               idt, mh)
-                    wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
-                    pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc)
-                    mm, cc = F.carry, F.cav
-                    its_tot += its
-                return pp, hh, F, st, its_tot, eload, depth
-            except ConvergenceError as exc:
-                err = exc
-                solver.lu = None
-        raise err
+        # the semi-smooth iteration is path-dependent at asperity contacts: a step that fails with
+        # every split is retried with the other linear solver (a different path to the same equations)
+        home = solver.krylov_newton
+        try:
+            for krylov in (home, not home):
+                solver.krylov_newton = krylov
+                for depth in range(MAX_SPLIT + 1):
+                    nsub = 2**depth
+                    try:
+                        pp, hh, mm, cc = p, h0, m_prev, cav
+                        its_tot = 0
+                        for j in range(1, nsub + 1):
+                            a = j / nsub
+                            if nsub == 1 and m_prev2 is not None and BDF2:
+                                idt, mh = 1.5 / dt, (4.0 * mm - m_prev2) / 3.0
+                            else:
+                                idt, mh = nsub / dt, mm
+                            st = _Step(W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
+                                       U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
+                                       rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
+                                       idt, mh)
+                            wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
+                            pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc)
+                            mm, cc = F.carry, F.cav
+                            its_tot += its
+                        if krylov != home:
+                            switched.append(k)
+                        return pp, hh, F, st, its_tot, eload, depth
+                    except ConvergenceError as exc:
+                        err = exc
+                        solver.lu = None
+        finally:
+            solver.krylov_newton = home
+        raise ConvergenceError(err.where, err.residual, err.detail + "; every split failed with both linear solvers")
 
+    switched: list[int] = []     # steps solved by the other linear solver (advance)
     wmax = float(W.max())
     contact_on = W > NO_CONTACT_LOAD_FRACTION * wmax if wmax > 0 else np.zeros(nt, bool)
     out = {k: np.zeros(nt) for k in ("cm", "fs", "fr", "f1", "f2", "power", "ale", "lbe")}
@@ -998,6 +1009,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             snap_h.append(F.h.copy())
         if progress is not None:
             progress(k + 1, nt)
+    if switched:
+        notes.append(f"{len(switched)} time steps (first: {switched[0]}) failed with every split of the "
+                     f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")
     s = kin.engagement_position[0] + (t - t[0]) * kin.mesh_frequency_hz
     return EngagementResult(
         time_s=t, engagement_position=s, sliding_friction_n=out["fs"], rolling_friction_n=out["fr"],

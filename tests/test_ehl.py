@@ -308,6 +308,27 @@ def test_failed_solve_raises_convergence_error(monkeypatch):
     assert info.value.residual > 0
 
 
+def test_a_step_failing_with_every_split_is_retried_with_the_other_linear_solver(monkeypatch):
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.33), points=11)
+    ref = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(linear_solver="dense"))
+    orig = ehl._Solver.solve
+
+    def krylov_fails(self, p, h0, st, where, *a, **k):
+        if self.krylov_newton and "steady" not in where:
+            raise ConvergenceError(where, 1.0, "forced")
+        return orig(self, p, h0, st, where, *a, **k)
+
+    monkeypatch.setattr(ehl._Solver, "solve", krylov_fails)
+    r = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(linear_solver="krylov"))
+    assert any("solved with the other" in n for n in r.notes), r.notes
+    # the steps after the (Krylov) start are the dense path's: same equations, same start
+    np.testing.assert_allclose(r.mesh_damping_ns_per_m, ref.mesh_damping_ns_per_m, rtol=1e-4)
+    # and when both fail, the error says so
+    monkeypatch.setattr(ehl, "MAX_NEWTON", 1)
+    with pytest.raises(ConvergenceError, match="both linear solvers"):
+        ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(linear_solver="krylov"))
+
+
 def test_bad_inputs_raise_input_error():
     with pytest.raises(InputError):
         ehl.solve_steady_smooth(-1.0, 0.01, 10.0, 0.0, LUB90, GEAR, EHLOptions())
