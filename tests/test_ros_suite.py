@@ -251,6 +251,25 @@ def test_commands_without_ros_never_import_rclpy():
     assert p.returncode == 0
 
 
+def test_up_reliable_stream_records_every_block_with_reliable_qos(tmp_path):
+    require_netns()
+    from tribodyn.ros_nodes.msgdefs import parse_qos_yaml
+    env = ros_env(tmp_path)
+    mcap = tmp_path / "rel.mcap"
+    p = run([*TRIBODYN, "up", "--uncoupled", *_set_args(SMALL), "--duration", "0.5", "--real-time-factor", "0",
+             "--reliable-stream", "--record", str(mcap), "--json"], env, timeout=300, check=False)
+    assert p.returncode == 0, p.stdout + p.stderr
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    blocks = int(out["stream"]["blocks"])
+    assert blocks == int(np.ceil(int(round(0.5 * RATE)) / 1024))
+    summary, msgs = _decode(mcap)
+    seq = [int(d.sequence) for t, _, _, d in msgs if t == "/tribodyn/sensors"]
+    # as fast as the machine goes (real-time factor 0) and still nothing lost
+    assert seq == list(range(blocks)), seq
+    ch = next(c for c in summary.channels.values() if c.topic == "/tribodyn/sensors")
+    assert all(q["reliability"] == "reliable" for q in parse_qos_yaml(ch.metadata["offered_qos_profiles"])), ch.metadata
+
+
 def test_dds_leak_check_prints_zero_for_tribodyn_up(tmp_path):
     require_netns()
     if not have_tcpdump():

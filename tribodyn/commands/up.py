@@ -39,6 +39,9 @@ def _params(args, cfg, record: Path, rrd: Path, n_wait_sensors: int) -> dict:
               noise_std_dte_m=float(args.noise_dte), noise_seed=int(args.seed), wait_for_subscribers=n_wait_sensors,
               block_size=int(args.block_size))
     p["/tribodyn/recorder"]["ros__parameters"]["output"] = str(record)
+    if args.reliable_stream:             # lossless: the publisher is paced by the recorder's acknowledgements
+        sp["stream_reliability"] = "reliable"
+        p["/tribodyn/recorder"]["ros__parameters"]["stream_reliability"] = "reliable"
     rb = p["/tribodyn/rerun_bridge"]["ros__parameters"]
     rb.update(output=str(rrd), spawn_viewer=bool(args.viewer))
     return p
@@ -210,6 +213,8 @@ def register(sub):
     p.add_argument("--record", metavar="FILE.mcap", help="MCAP recording (default recordings/tribodyn-<UTC>.mcap)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="rerun recording (default: the MCAP name with .rrd)")
     p.add_argument("--viewer", action="store_true", help="also open a live rerun viewer")
+    p.add_argument("--reliable-stream", action="store_true",
+                   help="sensor streams with reliable QoS (lossless recording; default: sensor-data best effort)")
     p.add_argument("--sample-rate", type=float, default=51200.0, metavar="HZ", help="sensor rate per channel")
     p.add_argument("--block-size", type=int, default=1024, metavar="N", help="samples per SensorBlock")
     p.add_argument("--real-time-factor", type=float, default=1.0, metavar="X", help="sim s per wall s (0: max)")
