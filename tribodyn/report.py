@@ -39,10 +39,11 @@ PLANS = {
     "full": Plan(100.0, {}, "paper resolution: 100 Hz steps, default grids"),
     "quick": Plan(250.0, {"ehl.grid_points": 256, "ehl.max_dx_m": 3e-6, "dynamics.positions_per_cycle": 64},
                   "quick: 250 Hz steps, 256 EHL nodes, 64 positions a cycle"),
-    # What the EHL solver can do today (issue 4): rough engagements take minutes to hours and do not
-    # converge on coarse grids, so this plan computes the smooth surfaces only.
-    "smooth": Plan(100.0, {"ehl.grid_points": 192, "dynamics.positions_per_cycle": 64},
-                   "smooth surfaces only: 100 Hz steps, 192 EHL nodes, 64 positions a cycle", (0.0,), False),
+    # What the EHL solver can do today (issue 4): rough engagements take tens of minutes at the
+    # paper's resolution and the rough Eq. 12 loop stalls near 1e-3 on coarse grids, so this plan
+    # computes the smooth surfaces only, at the paper's resolution (about 10 min on 2 cores).
+    "smooth": Plan(100.0, {}, "smooth surfaces only, paper resolution: 100 Hz steps, 1024 EHL nodes, "
+                   "256 positions a cycle", (0.0,), False),
 }
 
 
