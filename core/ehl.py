@@ -20,8 +20,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   eta* = eta / cosh(tau_m/tau0) = eta / sqrt(1 + (eta us / (tau0 h))^2); f vanishes continuously at
   the contact film h_c = CONTACT_FILM_M and is 0 below it (asperity contact nodes): there the same
   discrete equation reduces to ur d(rho h)/dx + d(rho h)/dt = 0 and the pressure follows from the
-  elastic coupling h(p). Discretisation: central second differences with harmonic-mean face
-  coefficients (no pressure flow through a closed gap), first-order upwind wedge, BDF2 squeeze term at
+  elastic coupling h(p). Discretisation: central second differences with arithmetic-mean face
+  coefficients (Venner & Lubrecht; see _faces for why not the harmonic mean), first-order upwind wedge, BDF2 squeeze term at
   fixed x (backward Euler at the first step of contact and in split steps). Cavitation: Reynolds / Swift-Stieber condition p >= 0 as a
   complementarity problem (p >= 0, R <= 0, p R = 0); through a cavitated stretch the flow carries
   the mass that left the last full-film node (min with the local gap, never below rho h_c: a
@@ -106,6 +106,7 @@ KRYLOV_NEWTON_RTOL = 1e-7        # GMRES relative residual of a Newton step near
 KRYLOV_NEWTON_RTOL_MAX = 1e-2    # ... and while the steps are large (1e-2 x the last step, in p_H)
 KRYLOV_NEWTON_MAX = 80           # GMRES iterations (x KRYLOV_RESTARTS) before falling back to dense LU
 KRYLOV_RESTARTS = 3
+FACE_MEAN = "arithmetic"         # face flow coefficients (see _faces)
 DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
@@ -236,17 +237,26 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray) -> _Fields:
 
 
 def _faces(f):
-    """Face flow coefficients: harmonic means (a face next to a closed gap, f = 0, carries no
-    pressure flow; second-order accurate where f is smooth)."""
+    """Face flow coefficients. FACE_MEAN "arithmetic" (Venner & Lubrecht's (f_i + f_(i+1)) / 2; the
+    default): the outflow of a node is monotone in its own pressure even where the viscosity falls
+    by orders of magnitude within a cell (outlet at 30 C). "harmonic" 2 f_i f_(i+1) / (f_i + f_(i+1))
+    (no pressure flow next to a closed gap) makes that outflow ~ f_i(p_i) (p_(i+1) - p_i), which has a
+    maximum at p_i - p_(i+1) = 1/alpha: past it the discrete problem has no nearby solution (measured:
+    Newton stalls at the outlet of the 30 C engagement, step 134)."""
     a, b, c = f[:-2], f[1:-1], f[2:]
+    if FACE_MEAN == "arithmetic":
+        return 0.5 * (b + c), 0.5 * (a + b)
     fe = 2.0 * b * c / np.maximum(b + c, 1e-300)
     fw = 2.0 * a * b / np.maximum(a + b, 1e-300)
     return fe, fw
 
 
 def _face_weights(f):
-    """d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i for the harmonic faces."""
+    """d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i."""
     a, b, c = f[:-2], f[1:-1], f[2:]
+    if FACE_MEAN == "arithmetic":
+        h = np.full(b.shape, 0.5)
+        return h, h, h, h
     se = np.maximum((b + c) ** 2, 1e-300)
     sw = np.maximum((a + b) ** 2, 1e-300)
     return 2.0 * c * c / se, 2.0 * b * b / se, 2.0 * b * b / sw, 2.0 * a * a / sw
@@ -280,6 +290,8 @@ def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
     we_i, we_e, ww_w, ww_i = _face_weights(f)
     c = ur / dx + idt
     up = np.where(F.cav[:-2] | (h[:-2] < CONTACT_FILM_M), 0.0, ur / dx)   # upwind neighbour in full film
+    # node 0 (a boundary, always "held") carries its full film m_0 = rho_0 h_0 (carried_mass)
+    up[0] = 0.0 if h[0] < CONTACT_FILM_M else ur / dx
     ap[0, i] = fw / dx2 - ww_w * fp[:-2] * dpw + up * h[:-2] * drho[:-2]
     ap[1, i] = -(fe + fw) / dx2 + fp[1:-1] * (we_i * dpe - ww_i * dpw) - c * h[1:-1] * drho[1:-1]
     ap[2, i] = fe / dx2 + we_e * fp[2:] * dpe
