@@ -6,8 +6,9 @@
 Prints seconds for one coupled point at 3000 Hz, then the Fig. 5 sweep (500-3500 Hz in 100 Hz
 steps) on all cores, and the parallel efficiency sum(point times) / (workers * wall time).
 Targets (issue 5, Rq 0.66 um at the paper's resolution): <= 15 s a point, the 3-roughness sweep
-<= 10 min, efficiency >= 85 %. Rough surfaces are opt-in because the EHL solver's rough
-engagements take minutes to hours today (issue 4).
+<= 10 min, efficiency >= 85 %. Rough surfaces are opt-in because a rough engagement at N = 1024
+takes about 15-20 minutes today (150 ms an EHL step, ~7400 steps; issue 4), and the rough Eq. 12
+loop stalls near 1e-3 (measured at 3000 Hz, Rq 0.66: 4.6e-2, 1.2e-3, ...).
 """
 from __future__ import annotations
 
