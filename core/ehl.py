@@ -252,11 +252,10 @@ def _faces(f):
 
 
 def _face_weights(f):
-    """d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i."""
-    a, b, c = f[:-2], f[1:-1], f[2:]
+    """d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i (constants for the arithmetic mean)."""
     if FACE_MEAN == "arithmetic":
-        h = np.full(b.shape, 0.5)
-        return h, h, h, h
+        return 0.5, 0.5, 0.5, 0.5
+    a, b, c = f[:-2], f[1:-1], f[2:]
     se = np.maximum((b + c) ** 2, 1e-300)
     sw = np.maximum((a + b) ** 2, 1e-300)
     return 2.0 * c * c / se, 2.0 * b * b / se, 2.0 * b * b / sw, 2.0 * a * a / sw
@@ -332,6 +331,21 @@ def _jacobian(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float) -> n
     J[n, :n] = grid.dx / w * p_scale
     J[n, n] = 0.0
     return J
+
+
+def _jacobian_matvec(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float, row_scale):
+    """v -> row_scale * J v for the bordered Jacobian in scaled unknowns (dp / p_scale, dh0 / h_scale),
+    matrix-free: J = [[A_p + A_h K, A_h 1], [dx / w, 0]], K applied by FFT."""
+    n, dx = grid.n, grid.dx
+
+    def mv(v):
+        dp = v[:n] * p_scale
+        dh = grid.deflect(dp) + v[n] * h_scale
+        y = np.empty(n + 1)
+        y[:n] = kern.band_apply(ap, dp) + kern.band_apply(ah, dh)
+        y[n] = dx / w * dp.sum()
+        return y * row_scale
+    return mv
 
 
 def _gmres(mv, psolve, b, rtol, maxit, restarts):
@@ -474,23 +488,9 @@ class _Solver:
         Returns the scaled correction or None when GMRES does not reach KRYLOV_RTOL."""
         grid, n, dx = self.grid, self.grid.n, self.grid.dx
         ap, ah = _bands(p, F, st, dx, fixed)
-        rs, ps, hs = self.row_scale, self.p_scale, self.h_scale
+        rs = self.row_scale
         lu = self.lu
-        w = st.w
-
-        def band(a, x):
-            y = a[1] * x
-            y[1:] += a[0][1:] * x[:-1]
-            y[:-1] += a[2][:-1] * x[1:]
-            return y
-
-        def mv(v):
-            dp = v[:n] * ps
-            dh = grid.deflect(dp) + v[n] * hs
-            y = np.empty(n + 1)
-            y[:n] = band(ap, dp) + band(ah, dh)
-            y[n] = dx / w * dp.sum()
-            return y * rs
+        mv = _jacobian_matvec(ap, ah, grid, st.w, self.p_scale, self.h_scale, rs)
 
         count = [0]
 
@@ -527,21 +527,13 @@ class _Solver:
             return None
         self.row_scale = rs
         self.n_factor += 1
-        w = st.w
 
         def psolve(r):
             y, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
             z = (y.sum() - r[n]) / lg
             return np.concatenate([y - g * z, [z]])
 
-        def mv(v):
-            dp = v[:n] * ps
-            dh = grid.deflect(dp) + v[n] * hs
-            y = np.empty(n + 1)
-            y[:n] = kern.band_apply(ap, dp) + kern.band_apply(ah, dh)
-            y[n] = dx / w * dp.sum()
-            return y * rs
-
+        mv = _jacobian_matvec(ap, ah, grid, st.w, ps, hs, rs)
         # inexact Newton: a loose linear solve while the Newton steps are large, tight near convergence
         rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
         d, its, ok = _gmres(mv, psolve, res * rs, rtol, KRYLOV_NEWTON_MAX, KRYLOV_RESTARTS)
@@ -580,6 +572,7 @@ class _Solver:
                     R = _residual(p, F, st, dx)
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
+            # a Krylov step always uses the current Jacobian; the dense path factors only when needed
             fresh = self.krylov_newton or self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not KRYLOV and not WOODBURY
                                                    and not np.array_equal(fixed, self.fixed))
             if fresh and not self.krylov_newton:

@@ -26,6 +26,7 @@ apply_loopback_env()
 
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -302,7 +303,6 @@ class DynamicsNode(Node):
             t_end = time.monotonic() + self.p.exit_linger_s
             while time.monotonic() < t_end:
                 rclpy.spin_once(self, timeout_sec=0.05)
-            from rclpy.duration import Duration
             self.sol_pub.wait_for_all_acked(Duration(seconds=2.0))
             self.done = True
 

@@ -46,7 +46,7 @@ def _step_bar(stream, width: int = 30, every_s: float = 1.0):
             stream.write(f"\r  EHL iteration {iteration}: [{'#' * k}{' ' * (width - k)}] step {i}/{n}" + ("\n" if i == n else ""))
             stream.flush()
             state["t"] = now
-        elif not tty and decile != state["decile"] and (decile > state["decile"]):
+        elif not tty and decile > state["decile"]:
             state["decile"] = decile
             stream.write(f"  EHL iteration {iteration}: step {i}/{n} ({10 * decile} %)\n")
             stream.flush()
