@@ -76,11 +76,12 @@ def test_ctrl_c_stops_tribodyn_up_cleanly(tmp_path):
                 "--duration", "600", "--record", str(out)], env)
     try:
         end = time.monotonic() + 180
-        while True:                                   # wait until the stream runs
+        solved = streaming = False
+        while not (solved and streaming):             # wait until the stream runs (either line first)
             line = up.stdout.readline()
             assert line and time.monotonic() < end, "tribodyn up ended before streaming"
-            if line.startswith(("converged", "NOT converged")):
-                break
+            solved = solved or line.startswith(("converged", "NOT converged"))
+            streaming = streaming or line.strip().startswith("stream started")
         time.sleep(2.0)
         t0 = time.monotonic()
         up.send_signal(signal.SIGINT)

@@ -108,6 +108,8 @@ def run(args):
         for st in arr.status:
             if st.name.endswith("/sensor_publisher") and st.message == "stream complete":
                 state["complete"] = {kv.key: kv.value for kv in st.values}
+            elif st.name.endswith("/sensor_publisher") and st.message.startswith("stream started"):
+                say(f"  {st.message}")           # the sensor topics are live from here on
             elif st.name.endswith("/dynamics") and st.message.startswith("run failed"):
                 state["failed"] = st.message
             elif st.name.endswith("/dynamics") and st.message.startswith("iteration "):
