@@ -40,7 +40,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   GMRES on the exact Jacobian (matrix-free, deflection by FFT; preconditioner: the Jacobian's band
   |i - j| <= 2 by banded LU, the h0 column and load row eliminated exactly; inexact Newton, GMRES
   tolerance 1e-2 x the last step down to 1e-7): O(N log N) an iteration instead of O(N^3), measured
-  10x faster per smooth step at N = 1024. A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated).
+  10x faster per smooth step at N = 1024. A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated), whose end then
+  starts Newton on the step's own unsplit BDF2 equations (so a split does not change the step's result).
   Convergence: max |dp| < 1e-7 p_H and load error < 1e-7, else ConvergenceError (time step, residual).
 - Start of contact: steady solution (speed continuation if needed), then the roughness faded in
   over ROUGH_RAMP pseudo-steps of the rule time step.
@@ -96,7 +97,8 @@ CHORD_RATE = 0.5                 # a reused LU is refreshed when a chord step co
 WOODBURY_MAX = 24                # more changed rows than this: refactorise
 KRYLOV_MAX = 20                  # GMRES iterations before the LU is refreshed
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
-BDF2 = True                      # second-order squeeze term (backward Euler at the first step and in splits)
+BDF2 = True                      # second-order squeeze term (backward Euler at the first step and in substeps)
+POLISH_SPLITS = True             # after a split, solve the unsplit step from the substeps' end (advance)
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
 MAX_NEWTON_START = 400           # the steady start moves the cavitation boundary about a node an iteration
@@ -916,6 +918,14 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         # surface j's material point under x after travelling X_j: xi = x - x_left - X_j (+ offset, xi >= 0)
         return profiles[0].at(x_rel - x1 + off1) + profiles[1].at(x_rel - x2 + off2)
 
+    def full_step(k, m_prev, m_prev2):
+        """The unsplit step k - 1 -> k (BDF2 squeeze when two previous steps exist)."""
+        if m_prev2 is not None and BDF2:
+            idt, mh = 1.5 / dt, (4.0 * m_prev - m_prev2) / 3.0
+        else:
+            idt, mh = 1.0 / dt, m_prev
+        return _Step(W[k], REQ[k], U1[k], U2[k], rough_at(X1[k], X2[k]), idt, mh)
+
     def advance(k, p, h0, m_prev, cav, m_prev2=None):
         """From the solved step k - 1 to step k; on failure the step is split (2, 4, ... substeps).
         Squeeze term: BDF2 when the two previous steps exist (m_prev2), backward Euler otherwise;
@@ -947,6 +957,19 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                             pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc)
                             mm, cc = F.carry, F.cav
                             its_tot += its
+                        if nsub > 1 and POLISH_SPLITS:
+                            # the substeps are a continuation path: solve the step's own (unsplit,
+                            # BDF2) equations from their end, so that whether a step needed a split
+                            # does not change its result (a split changes the squeeze scheme: the
+                            # rough EHL map jumped by 23 % in Fs for a 1e-8 load change)
+                            try:
+                                st1 = full_step(k, m_prev, m_prev2)
+                                pq, hq, Fq, itq, _, elq = solver.solve(pp, hh, st1, where + " (after split)", cav=cc)
+                                pp, hh, F, st, eload = pq, hq, Fq, st1, elq
+                                its_tot += itq
+                                polished.append(k)
+                            except ConvergenceError:
+                                solver.lu = None     # keep the split solution (first-order squeeze)
                         if krylov != home:
                             switched.append(k)
                         return pp, hh, F, st, its_tot, eload, depth
@@ -958,6 +981,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         raise ConvergenceError(err.where, err.residual, err.detail + "; every split failed with both linear solvers")
 
     switched: list[int] = []     # steps solved by the other linear solver (advance)
+    polished: list[int] = []     # split steps whose unsplit equations were then solved (advance)
     wmax = float(W.max())
     contact_on = W > NO_CONTACT_LOAD_FRACTION * wmax if wmax > 0 else np.zeros(nt, bool)
     out = {k: np.zeros(nt) for k in ("cm", "fs", "fr", "f1", "f2", "power", "ale", "lbe")}
@@ -996,8 +1020,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         else:
             p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, m_prev2)
             splits[k] = depth
-        # BDF2 history only across regular steps (not after a split step or the start)
-        m_prev2 = m_prev if (m_prev is not None and splits[k] == 0 and k > 0 and contact_on[k - 1]) else None
+        # BDF2 history only across steps that solved their own BDF2 equations (not after the start or
+        # a split step that kept its substeps' backward-Euler solution)
+        regular = splits[k] == 0 or (polished and polished[-1] == k)
+        m_prev2 = m_prev if (m_prev is not None and regular and k > 0 and contact_on[k - 1]) else None
         m_prev, cav = F.carry, F.cav
         iters[k] = its
         cm, fs, fr, f1, f2, pw = _forces(p, F, st, U1k[k], U2k[k], grid, lb, face, options.friction_form)
@@ -1014,6 +1040,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             snap_h.append(F.h.copy())
         if progress is not None:
             progress(k + 1, nt)
+    n_split = int((splits > 0).sum()) if splits is not None else 0
+    if n_split > len(polished):
+        notes.append(f"{n_split - len(polished)} of {n_split} split time steps keep the substeps' backward-Euler "
+                     "solution (their unsplit equations did not converge from it)")
     if switched:
         notes.append(f"{len(switched)} time steps (first: {switched[0]}) failed with every split of the "
                      f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")

@@ -15,8 +15,8 @@ from tribodyn.core.exchange import PairLubrication
 from tribodyn.core.study import coupled_point, coupled_sweep
 
 # Reduced grid: 64 mesh positions, 128 EHL nodes; the benchmark and `tribodyn report` run finer
-# grids through the same functions. Rough coupled points run with the further reductions of ROUGH
-# below (the default rough time step rule costs ~900 EHL steps an engagement).
+# grids through the same functions. Rough coupled points keep the EHL time step rule
+# dt = dx / max|u| (~930-1170 steps an engagement here) and allow at most 6 EHL feedbacks (ROUGH).
 SMALL = {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64}
 
 
@@ -34,39 +34,35 @@ def solved():
 
 
 # ---------------------------------------------------------------------------------------------
-# Rough surfaces (synthetic, seed 2013, correlation length 10 um) on the reduced grid.
-# ROUGH = SMALL + 100 EHL time steps an engagement (overrides the rule dt = dx / max|u|: ~900 steps
-# here; one coupled point at 2150 Hz took > 600 s before c1b37f3) + at most 6 EHL feedbacks (the smooth points converge in 2:
-# residuals 2.5e-4 -> 4.1e-6 at 3000 Hz, 1.6e-4 -> 7.5e-9 at 1700 Hz; the one rough point that
-# converges needs 4). max_dx_m 8e-6 raises the EHL grid to N = 153 at 3000 Hz and 179-180 at
-# 1450 Hz (the dynamic loads widen the contact); N = 128 (dx 6.3, 7.1 um) at 2150 and 1700 Hz.
+# Rough surfaces (synthetic, seed 2013, correlation length 10 um) on the reduced grid, with the EHL
+# time step rule (dt = dx / max|u|: the faster roughness moves at most one cell a step) and at most
+# 6 EHL feedbacks (the smooth points converge in 2). max_dx_m 8e-6 raises the EHL grid to N = 153
+# at 3000 Hz and 179 at 1450 Hz (the dynamic loads widen the contact); N = 128 at 2150 and 1700 Hz.
+# 4-7 s a feedback with one BLAS thread.
 #
-# Measured with one-off scripts at commit c1b37f3 (arithmetic-mean Reynolds faces), 10 feedbacks,
-# ~2 s a feedback with one BLAS thread: the Eq. 12 loop stalls for rough surfaces at 90 C; the
-# residual wanders instead of contracting, with Fbx rms and cm_max scattering by +-30-50 % from
-# one feedback to the next (a noise floor of the rough EHL outputs: the contact-film threshold
-# makes the rough discrete solution non-unique, see tests/test_ehl.py):
-#   1450 Hz Rq 0.3:  1.5e-2 4.5e-3 1.1e-2 2.0e-2 2.0e-2 3.6e-2 3.5e-2 6.8e-3 5.4e-3 6.2e-3
-#   2150 Hz Rq 0.3:  1.2e-3 9.9e-4 8.8e-4 2.5e-4 2.2e-4 2.7e-4 4.1e-4 3.3e-4 2.5e-4 2.3e-4
-#   3000 Hz Rq 0.3:  3.5e-3 6.5e-4 2.5e-3 1.9e-3 1.0e-3 1.4e-3 3.3e-3 3.1e-3 1.8e-3 4.0e-3
-#   3000 Hz Rq 0.66: 5.5e-3 9.2e-4 2.2e-3 1.2e-3 2.8e-3 1.4e-3 2.2e-3 1.1e-3 1.6e-3 5.5e-4
-#   1700 Hz Rq 0.3:  2.5e-3 1.4e-3 1.0e-3 9.2e-4 4.7e-4 8.7e-4 5.6e-4 5.5e-4 1.3e-3 1.4e-3
-#   1700 Hz Rq 0.66: 3.2e-3 7.3e-4 1.1e-3 2.0e-3 1.6e-3 1.6e-3 1.1e-3 1.5e-3 1.2e-3 1.6e-3
-#   1700 Hz Rq 0.3, 60 C: 3.8e-3 2.0e-3 1.2e-3 1.4e-3 1.7e-3 6.3e-4 1.5e-3 4.0e-4 6.7e-4 1.2e-3
-#   1700 Hz Rq 0.3, 30 C: 2.7e-3 3.0e-4 4.3e-5 2.9e-6: CONVERGED (contracts ~10x a feedback)
-# Before c1b37f3 (harmonic faces) rough engagements raised ConvergenceError at every reduced
-# setting tried at 3000 Hz Rq 0.3 (N 128 with max_dx 8e-6 and 100/200/400 steps, 6e-6/200,
-# 5e-6/300, 4e-6/200; N 192/300; N 256/200 and /400; N 384/200; e.g. "no convergence at time step
-# 46 (t = 2.683333e-04 s) (substep 8/16): residual 4.251e-07 (Newton did not converge in 100
-# iterations)" or "... (1 cavitated nodes violate p >= 0, R <= 0)"), and at 30 C and 60 C
-# (1700 Hz) in the first engagement; the loop stalled at 1e-3 - 3e-2 where the steps converged.
+# Measured (Eq. 12 residual after each feedback; the session-3 commit that set these):
+#   1450 Hz Rq 0.3:  2.0e-2 9.5e-3 3.3e-3 1.4e-3 5.5e-4 2.6e-3   (stalls)
+#   2150 Hz Rq 0.3:  2.8e-4 6.6e-5 1.1e-4 1.6e-4 5.8e-5 1.5e-6   CONVERGED (after wandering)
+#   3000 Hz Rq 0.3:  2.1e-3 2.1e-4 3.2e-6                        CONVERGED
+#   3000 Hz Rq 0.66: 1.9e-3 4.6e-4 5.6e-5 1.3e-4 3.3e-5 8.9e-5   (stalls)
+#   1700 Hz Rq 0.3:  1.6e-3 1.6e-4 1.5e-4 2.0e-4 1.6e-4 1.3e-4   (stalls)
+#   1700 Hz Rq 0.66: 2.3e-3 5.7e-4 2.9e-4 5.2e-4 3.0e-4 2.3e-4   (stalls)
+#   1700 Hz Rq 0.3, 60 C: 8.8e-4 1.5e-4 5.2e-5 2.6e-5 3.7e-5 ... (stalls)
+#   1700 Hz Rq 0.3, 30 C: 1.0e-3 3.0e-5 1.1e-6                   CONVERGED
+# Why the others stall: the rough EHL map is piecewise smooth. Between its switches it is smooth
+# (3000 Hz Rq 0.3: a 1e-9 .. 1e-6 load change changes Fs by 160x that, linearly), but discrete
+# switches of the contact solution (a node held at p = 0 between interpenetrating asperities in one
+# solution and loaded in the other; measured at 1450 Hz, step 257, for a 1e-8 load change: p_max
+# differs by 9 %) make it jump, and the loop wanders or flips between two branches. Under-
+# relaxation 0.5 and cell-mean resampling of the EHL outputs were tried (one-off runs): no change.
+# Before the time step rule was kept here (100 steps an engagement) only the 30 C point converged.
 #
 # So: rough points that do not converge are strict xfails (XPASS fails the suite once the loop
-# converges). Where the non-converged iterates agree with DESIGN §2, the mark accepts only the
-# convergence defect (ROUGH_DEFECT): a trend that fails once the points converge is a real failure.
-# Where the iterates contradict DESIGN §2 the mark accepts any failure (the measured disagreement
-# is in its reason).
-ROUGH = {"ehl.steps_per_engagement": 100, "coupling.max_iterations": 6}
+# converges). Where the iterates agree with DESIGN §2, the mark accepts only the convergence
+# defect (ROUGH_DEFECT): a trend that fails once the points converge is a real failure. Where the
+# numbers contradict DESIGN §2 the mark accepts any failure (the measured disagreement is in its
+# reason).
+ROUGH = {"coupling.max_iterations": 6}
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -115,8 +111,8 @@ class CoupledPoints:
 
 
 # the points the tests below reach today, slowest first (others are submitted when asked for)
-EAGER = [(1450.0, 0.3), (3000.0, 0.66), (2150.0, 0.3), (3000.0, 0.3), (1700.0, 0.3), (1700.0, 0.3, 60.0),
-         (1700.0, 0.3, 30.0), (1700.0, 0.0), (3000.0, 0.0)]
+EAGER = [(1700.0, 0.66), (2150.0, 0.3), (1450.0, 0.3), (1700.0, 0.3, 60.0), (1700.0, 0.3), (3000.0, 0.66),
+         (1700.0, 0.3, 30.0), (3000.0, 0.3), (1700.0, 0.0), (3000.0, 0.0)]
 
 
 @pytest.fixture(scope="module")
@@ -134,12 +130,9 @@ def points():
 
 @pytest.mark.parametrize("f_hz, rq_um, t_c", [
     (1450.0, 0.0, 90.0), (2150.0, 0.0, 90.0), (3000.0, 0.0, 90.0),
-    # the one rough point that converges on the reduced grid: residuals 2.7e-3, 3.0e-4, 4.3e-5, 2.9e-6
-    (1700.0, 0.3, 30.0),
-    pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3: 1.5e-2 4.4e-3 1.1e-2 2.0e-2 1.9e-2 3.6e-2")),
-    pytest.param(2150.0, 0.3, 90.0, marks=rough_xfail("2150 Hz Rq 0.3: 1.2e-3 9.9e-4 8.8e-4 2.5e-4 2.2e-4 2.7e-4")),
-    pytest.param(3000.0, 0.3, 90.0, marks=rough_xfail("3000 Hz Rq 0.3: 3.5e-3 6.5e-4 2.5e-3 1.9e-3 1.0e-3 1.4e-3")),
-    pytest.param(3000.0, 0.66, 90.0, marks=rough_xfail("3000 Hz Rq 0.66: 5.5e-3 9.2e-4 2.2e-3 1.2e-3 2.8e-3 1.4e-3")),
+    (1700.0, 0.3, 30.0), (2150.0, 0.3, 90.0), (3000.0, 0.3, 90.0),
+    pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3: 2.0e-2 9.5e-3 3.3e-3 1.4e-3 5.5e-4 2.6e-3")),
+    pytest.param(3000.0, 0.66, 90.0, marks=rough_xfail("3000 Hz Rq 0.66: 1.9e-3 4.6e-4 5.6e-5 1.3e-4 3.3e-5 8.9e-5")),
 ])
 def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
     r = solved[(f_hz, rq_um)] if rq_um == 0 else request.getfixturevalue("points").converged(f_hz, rq_um, t_c)
@@ -153,42 +146,41 @@ def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
 
 
 # DESIGN §2 trends on converged points, all at the ROUGH settings (the smooth references too, so
-# that only the roughness or the temperature differs). Smooth references measured at ROUGH
-# (c1b37f3): 1700 Hz fbx_rms 14.56 N, cm_max 2.78 N s/m; 3000 Hz fbx_rms 0.708 N, cm_max 3.77 N s/m.
-# The rough values quoted for 90 C and 60 C are ranges of the non-converged iterates (10 feedbacks
-# unless stated).
+# that only the roughness or the temperature differs). Smooth references (converged): 1700 Hz
+# fbx_rms 14.58 N, cm_max 2.78 N s/m; 3000 Hz fbx_rms 0.70 N, cm_max 3.76 N s/m. Rough values of
+# points that do not converge are their last iterate (6 feedbacks).
 
 @pytest.mark.parametrize("rq_um", [
-    pytest.param(0.3, marks=rough_xfail("3000 Hz Rq 0.3 iterates: cm_max 7.0-9.9 N s/m vs 3.77 smooth")),
-    pytest.param(0.66, marks=rough_xfail("3000 Hz Rq 0.66 iterates: cm_max 3.2-5.6 N s/m vs 3.77 smooth (in-contact "
-                                         "mean cm 0.54-0.72 vs 1.03); DESIGN: ~3000 vs ~100 (30x)",
-                                         trend_disagrees=True)),
+    pytest.param(0.3, marks=rough_xfail("3000 Hz Rq 0.3 converged: cm_max 3.10 N s/m vs 3.76 smooth (rough lower); "
+                                        "DESIGN: ~3000 vs ~100 (30x higher)", trend_disagrees=True)),
+    pytest.param(0.66, marks=rough_xfail("3000 Hz Rq 0.66 last iterate: cm_max 2.15 N s/m vs 3.76 smooth; "
+                                         "DESIGN: ~3000 vs ~100 (30x)", trend_disagrees=True)),
 ])
 def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points, rq_um):
     smooth = points.converged(3000.0, 0.0).summary()["cm_max_ns_per_m"]
     rough = points.converged(3000.0, rq_um).summary()["cm_max_ns_per_m"]
-    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66. Measured: smooth 3.77 (25x
-    # below the paper, as in docs/report); rough iterates above (Rq 0.3 1.8-2.6x smooth, Rq 0.66
-    # 0.9-1.5x). Asserted: strictly larger than smooth (the qualitative claim)
+    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66. Measured: smooth 3.76 (25x
+    # below the paper, as in docs/report), rough lower still (Eq. 10c sums eta*/h over the film
+    # nodes only, and asperity contacts take film nodes out of the sum). Asserted: strictly larger
+    # than smooth (the qualitative claim)
     assert rough > smooth, (rough, smooth)
 
 
-@rough_xfail("1700 Hz Rq 0.3 iterates: fbx_rms 345-670 N (mean 519); Rq 0.66: 483-935 N (mean 785); "
-             "smooth 14.56 N converged")
+@rough_xfail("1700 Hz Rq 0.3 last iterate: fbx_rms 309 N; Rq 0.66: 564 N; smooth 14.58 N converged")
 def test_fbx_at_1700hz_rises_with_roughness(points):
     fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3, 0.66)]
-    # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.56 N
-    # (converged); iterates Rq 0.3 345-670 N (mean 519), Rq 0.66 483-935 N (mean 785): ordered on
-    # average, but the iterate ranges overlap. Asserted: strictly increasing
+    # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.58 N
+    # (converged); last iterates Rq 0.3 309 N, Rq 0.66 564 N (ordered, not converged). Asserted:
+    # strictly increasing
     assert fbx[0] < fbx[1] < fbx[2], fbx
 
 
-@rough_xfail("1700 Hz Rq 0.3: 30 C converged fbx_rms 351.4 N; 60 C iterates 518-1237 N; 90 C iterates 345-670 N: "
-             "60 C is the highest, not the lowest", trend_disagrees=True)
+@rough_xfail("1700 Hz Rq 0.3: 30 C converged fbx_rms 213.9 N; 60 C last iterate 223.9 N; 90 C last iterate "
+             "309 N: 60 C is not the lowest", trend_disagrees=True)
 def test_fbx_at_1700hz_lowest_at_60c_for_rq_0p3(points):
     fbx = {t: points.converged(1700.0, 0.3, t).summary()["fbx_rms_n"] for t in (30.0, 60.0, 90.0)}
     # DESIGN §2: at Rq 0.3 Fbx rms falls from 30 C to 60 C and rises again at 90 C. Measured: 30 C
-    # 351.4 N (converged), 60 C and 90 C iterates above. Asserted: 60 C below both (strict)
+    # 213.9 N (converged), 60 C and 90 C iterates above. Asserted: 60 C below both (strict)
     assert fbx[60.0] < fbx[30.0] and fbx[60.0] < fbx[90.0], fbx
 
 

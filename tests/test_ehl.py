@@ -332,6 +332,37 @@ def test_a_step_failing_with_every_split_is_retried_with_the_other_linear_solver
         ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(linear_solver="krylov"))
 
 
+def test_a_split_step_ends_on_its_own_unsplit_equations(monkeypatch):
+    # whether a step needed substeps must not change its result: the substeps (backward Euler) only
+    # lead the Newton iteration to the step's own BDF2 equations (measured without this: a 1e-8 load
+    # change that made one rough step split changed Fs by 23 % there)
+    kin = ehl.example_kinematics(1450.0, window=(0.0, 0.2), points=11)
+    opts = small_opts(linear_solver="dense", steps_per_engagement=60)
+    ref = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, opts)
+    orig = ehl._Solver.solve
+    forced = {"time step 5 ", "time step 9 "}
+
+    def first_attempt_fails(self, p, h0, st, where, *a, **k):
+        key = next((f for f in forced if where.startswith(f) and "substep" not in where and "after split" not in where), None)
+        if key is not None:
+            forced.discard(key)
+            raise ConvergenceError(where, 1.0, "forced")
+        return orig(self, p, h0, st, where, *a, **k)
+
+    monkeypatch.setattr(ehl._Solver, "solve", first_attempt_fails)
+    r = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, opts)
+    assert list(np.nonzero(r.step_splits)[0]) == [5, 9] and not forced
+    assert not any("backward-Euler" in n for n in r.notes), r.notes
+    # same discrete equations as the unsplit run, solved to the Newton tolerance (1e-7 p_H)
+    for name in ("mesh_damping_ns_per_m", "sliding_friction_n", "p_max_pa", "h_central_m"):
+        np.testing.assert_allclose(getattr(r, name), getattr(ref, name), rtol=1e-5, err_msg=name)
+    # without the final unsplit solve the split steps keep a first-order squeeze term: different
+    forced.update({"time step 5 ", "time step 9 "})
+    monkeypatch.setattr(ehl, "POLISH_SPLITS", False)
+    r1 = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, opts)
+    assert np.abs(r1.h_central_m - ref.h_central_m).max() > 100 * np.abs(r.h_central_m - ref.h_central_m).max()
+
+
 def test_bad_inputs_raise_input_error():
     with pytest.raises(InputError):
         ehl.solve_steady_smooth(-1.0, 0.01, 10.0, 0.0, LUB90, GEAR, EHLOptions())
