@@ -15,13 +15,12 @@ from __future__ import annotations
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from tribodyn.core.config import Roughness, load_config
 from tribodyn.core.coupling import solve_coupled
-from tribodyn.core.study import coupled_point
+from tribodyn.core.study import coupled_point, default_executor
 from tribodyn.core.sweep import restart_state, run_sweep, sweep_frequencies, uncoupled_point, with_frequency
 
 
@@ -52,7 +51,7 @@ def main(argv=None):
         seeds = run_sweep(c, freqs, uncoupled_point).results
         jobs += [(with_frequency(c, f), restart_state(s)) for f, s in zip(freqs, seeds)]
     t = time.perf_counter()
-    with ProcessPoolExecutor(workers) as pool:
+    with default_executor(workers) as pool:
         futs = [pool.submit(_timed_point, c, s) for c, s in jobs]
         out = []
         for i, f in enumerate(futs):

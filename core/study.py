@@ -9,6 +9,7 @@ the order in which points finish.
 """
 from __future__ import annotations
 
+import multiprocessing
 import os
 from dataclasses import dataclass
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -45,8 +46,18 @@ def coupled_point(cfg: Config, initial_state=None, keep_failures: bool = False):
         return FailedPoint(cfg, str(exc))
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def default_executor(max_workers: int | None = None) -> Executor:
-    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
+    """A process pool whose workers use one BLAS thread each (unless the user set these variables):
+    the points already run in parallel, and multithreaded OpenBLAS in 2 workers on 2 cores made two
+    rough feedbacks 40x slower (measured: 100 s instead of 2.4 s). Spawned, not forked, because
+    OpenBLAS reads the variables when it loads; the workers inherit them from this process."""
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
+                               mp_context=multiprocessing.get_context("spawn"))
 
 
 def dask_executor(address: str) -> Executor:

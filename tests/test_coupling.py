@@ -256,3 +256,15 @@ def test_sweep_on_dask_local_cluster_matches_process_pool():
     assert_same(res.results, ref.results)
 
 
+
+
+def test_default_executor_workers_use_one_blas_thread_unless_told_otherwise(monkeypatch):
+    import os
+    from tribodyn.core.study import BLAS_THREAD_VARIABLES, default_executor
+    for name in BLAS_THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    with default_executor(1) as pool:
+        assert [pool.submit(os.getenv, n).result() for n in BLAS_THREAD_VARIABLES] == ["1"] * 3
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")      # a user's choice is kept
+    with default_executor(1) as pool:
+        assert pool.submit(os.getenv, "OPENBLAS_NUM_THREADS").result() == "2"

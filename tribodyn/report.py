@@ -10,7 +10,6 @@ import dataclasses
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import numpy as np
 
 from tribodyn.core.config import Config, Roughness, load_config
 from tribodyn.core.geometry import mesh_geometry
-from tribodyn.core.study import FailedPoint, coupled_point, coupled_sweep
+from tribodyn.core.study import FailedPoint, coupled_point, coupled_sweep, default_executor
 from tribodyn.core.sweep import progress_bar, sweep_frequencies
 
 ROUGHNESS_UM = (0.0, 0.3, 0.66)
@@ -83,7 +82,7 @@ def compute(plan: Plan, workers: int, log=sys.stderr) -> dict:
     freqs = sweep_frequencies(500.0, 3500.0, plan.step_hz, "up")
     data: dict = {"plan": plan.label, "overrides": plan.overrides, "sweeps": {}, "histories": {},
                   "temperature_sweeps": {}, "timing_s": {}}
-    with ProcessPoolExecutor(workers) as pool:
+    with default_executor(workers) as pool:
         for rq in plan.roughness_um:
             t0 = time.time()
             log.write(f"sweep Rq = {rq} um, 90 C\n")
