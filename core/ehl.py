@@ -945,14 +945,11 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                         its_tot = 0
                         for j in range(1, nsub + 1):
                             a = j / nsub
-                            if nsub == 1 and m_prev2 is not None and BDF2:
-                                idt, mh = 1.5 / dt, (4.0 * mm - m_prev2) / 3.0
-                            else:
-                                idt, mh = nsub / dt, mm
-                            st = _Step(W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
-                                       U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
-                                       rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
-                                       idt, mh)
+                            st = full_step(k, m_prev, m_prev2) if nsub == 1 else _Step(
+                                W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
+                                U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
+                                rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
+                                nsub / dt, mm)   # substeps: backward Euler
                             wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
                             pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc)
                             mm, cc = F.carry, F.cav

@@ -1,7 +1,6 @@
 """The Eq. 12 loop on a reduced grid: convergence, honesty, uncoupled limit, executor independence,
 and the trends of DESIGN §2. The full-resolution runs are `bench/bench_coupled.py` and
 `tribodyn report`; both use these same functions."""
-import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
@@ -12,7 +11,7 @@ from tribodyn.core.coupling import mesh_force_residual, solve_coupled, solve_unc
 from tribodyn.core.dynamics import solve_periodic
 from tribodyn.core.errors import ConvergenceError
 from tribodyn.core.exchange import PairLubrication
-from tribodyn.core.study import coupled_point, coupled_sweep
+from tribodyn.core.study import BLAS_THREAD_VARIABLES, coupled_point, coupled_sweep, default_executor
 
 # Reduced grid: 64 mesh positions, 128 EHL nodes; the benchmark and `tribodyn report` run finer
 # grids through the same functions. Rough coupled points keep the EHL time step rule
@@ -63,7 +62,6 @@ def solved():
 # numbers contradict DESIGN §2 the mark accepts any failure (the measured disagreement is in its
 # reason).
 ROUGH = {"coupling.max_iterations": 6}
-BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class NotConverged(AssertionError):
@@ -117,11 +115,11 @@ EAGER = [(1700.0, 0.66), (2150.0, 0.3), (1450.0, 0.3), (1700.0, 0.3, 60.0), (170
 
 @pytest.fixture(scope="module")
 def points():
-    pool = ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn"))
-    pts = CoupledPoints(pool)
     with pytest.MonkeyPatch.context() as mp:   # the 2 workers are spawned by the first 2 submits
-        for name in BLAS_THREADS:
+        for name in BLAS_THREAD_VARIABLES:      # set here so that they are undone afterwards
             mp.setenv(name, "1")
+        pool = default_executor(2)
+        pts = CoupledPoints(pool)
         for key in EAGER:
             pts.submit(*key)
     yield pts
@@ -260,7 +258,6 @@ def test_sweep_on_dask_local_cluster_matches_process_pool():
 
 def test_default_executor_workers_use_one_blas_thread_unless_told_otherwise(monkeypatch):
     import os
-    from tribodyn.core.study import BLAS_THREAD_VARIABLES, default_executor
     for name in BLAS_THREAD_VARIABLES:
         monkeypatch.delenv(name, raising=False)
     with default_executor(1) as pool:
