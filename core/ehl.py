@@ -71,7 +71,6 @@ import numpy as np
 import scipy.fft as sfft
 import scipy.linalg as sla
 from scipy.linalg import lapack
-import scipy.sparse.linalg as spla
 
 from . import ehl_kernels as kern
 from . import hertz
@@ -90,12 +89,9 @@ MAX_NEWTON = 100
 REFACTOR_ON_SET_CHANGE = True     # a change of the cavitated set forces a new LU (faster overall than chord steps)
 TOL_CAV = 1e-4                   # complementarity: a held node may want at most 1e-4 p_H
 MAX_RELEASES = 6                 # rounds of releasing wrongly held nodes before giving up
-KRYLOV = False                   # True: Newton steps by GMRES preconditioned with a reused LU (tried: slower here)
-KRYLOV_RTOL = 1e-8
 WOODBURY = True                  # node-class changes update the reused LU (rank-k) instead of refactorising
 CHORD_RATE = 0.5                 # a reused LU is refreshed when a chord step contracts less than this
 WOODBURY_MAX = 24                # more changed rows than this: refactorise
-KRYLOV_MAX = 20                  # GMRES iterations before the LU is refreshed
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
 BDF2 = True                      # second-order squeeze term (backward Euler at the first step and in substeps)
 POLISH_SPLITS = True             # after a split, solve the unsplit step from the substeps' end (advance)
@@ -108,7 +104,6 @@ KRYLOV_NEWTON_RTOL = 1e-7        # GMRES relative residual of a Newton step near
 KRYLOV_NEWTON_RTOL_MAX = 1e-2    # ... and while the steps are large (1e-2 x the last step, in p_H)
 KRYLOV_NEWTON_MAX = 80           # GMRES iterations (x KRYLOV_RESTARTS) before falling back to dense LU
 KRYLOV_RESTARTS = 3
-FACE_MEAN = "arithmetic"         # face flow coefficients (see _faces)
 DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
@@ -239,28 +234,17 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray) -> _Fields:
 
 
 def _faces(f):
-    """Face flow coefficients. FACE_MEAN "arithmetic" (Venner & Lubrecht's (f_i + f_(i+1)) / 2; the
-    default): the outflow of a node is monotone in its own pressure even where the viscosity falls
-    by orders of magnitude within a cell (outlet at 30 C). "harmonic" 2 f_i f_(i+1) / (f_i + f_(i+1))
-    (no pressure flow next to a closed gap) makes that outflow ~ f_i(p_i) (p_(i+1) - p_i), which has a
-    maximum at p_i - p_(i+1) = 1/alpha: past it the discrete problem has no nearby solution (measured:
-    Newton stalls at the outlet of the 30 C engagement, step 134)."""
+    """East and west face flow coefficients: the arithmetic mean (f_i + f_(i+1)) / 2 (Venner &
+    Lubrecht). Why not the harmonic mean 2 f_i f_(i+1) / (f_i + f_(i+1)) (no pressure flow next to a
+    closed gap): it makes a node's outflow ~ f_i(p_i) (p_(i+1) - p_i), which has a maximum at
+    p_i - p_(i+1) = 1/alpha; past it the discrete problem has no nearby solution (measured: Newton
+    stalled at the outlet of the 30 C engagement, step 134, where f falls 430x within one cell)."""
     a, b, c = f[:-2], f[1:-1], f[2:]
-    if FACE_MEAN == "arithmetic":
-        return 0.5 * (b + c), 0.5 * (a + b)
-    fe = 2.0 * b * c / np.maximum(b + c, 1e-300)
-    fw = 2.0 * a * b / np.maximum(a + b, 1e-300)
-    return fe, fw
+    return 0.5 * (b + c), 0.5 * (a + b)
 
 
-def _face_weights(f):
-    """d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i (constants for the arithmetic mean)."""
-    if FACE_MEAN == "arithmetic":
-        return 0.5, 0.5, 0.5, 0.5
-    a, b, c = f[:-2], f[1:-1], f[2:]
-    se = np.maximum((b + c) ** 2, 1e-300)
-    sw = np.maximum((a + b) ** 2, 1e-300)
-    return 2.0 * c * c / se, 2.0 * b * b / se, 2.0 * b * b / sw, 2.0 * a * a / sw
+# d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i of the arithmetic mean
+FACE_WEIGHTS = (0.5, 0.5, 0.5, 0.5)
 
 
 def _residual(p, F: _Fields, st: _Step, dx: float) -> np.ndarray:
@@ -288,7 +272,7 @@ def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
     dpe = (p[2:] - p[1:-1]) / dx2
     dpw = (p[1:-1] - p[:-2]) / dx2
     fe, fw = _faces(f)
-    we_i, we_e, ww_w, ww_i = _face_weights(f)
+    we_i, we_e, ww_w, ww_i = FACE_WEIGHTS
     c = ur / dx + idt
     up = np.where(F.cav[:-2] | (h[:-2] < CONTACT_FILM_M), 0.0, ur / dx)   # upwind neighbour in full film
     # node 0 (a boundary, always "held") carries its full film m_0 = rho_0 h_0 (carried_mass)
@@ -424,7 +408,6 @@ class _Solver:
         self.row_scale = None
         self.fixed = None
         self.n_factor = 0
-        self.n_krylov = 0
         self.n_iter = 0
         self.n_fft = 0
 
@@ -485,28 +468,6 @@ class _Solver:
         y = sla.lu_solve(self.lu, res * rs, check_finite=False)
         return y - Z @ sla.lu_solve(Clu, V @ y, check_finite=False)
 
-    def _krylov(self, p, F, st, fixed, rhs):
-        """GMRES on the current (matrix-free) Jacobian, preconditioned by the reused LU.
-        Returns the scaled correction or None when GMRES does not reach KRYLOV_RTOL."""
-        grid, n, dx = self.grid, self.grid.n, self.grid.dx
-        ap, ah = _bands(p, F, st, dx, fixed)
-        rs = self.row_scale
-        lu = self.lu
-        mv = _jacobian_matvec(ap, ah, grid, st.w, self.p_scale, self.h_scale, rs)
-
-        count = [0]
-
-        def cb(_):
-            count[0] += 1
-
-        A = spla.LinearOperator((n + 1, n + 1), matvec=mv, dtype=float)
-        M = spla.LinearOperator((n + 1, n + 1), matvec=lambda r: sla.lu_solve(lu, r, check_finite=False), dtype=float)
-        d, info = spla.gmres(A, rhs * rs, rtol=KRYLOV_RTOL, restart=KRYLOV_MAX, maxiter=1, M=M, callback=cb,
-                             callback_type="pr_norm")
-        self.n_krylov += count[0]
-        self.n_fft += count[0]
-        return d if info == 0 else None
-
     def _krylov_step(self, p, F, st, fixed, res):
         """Newton step by right-preconditioned GMRES on the exact Jacobian (matrix-free: the deflection
         by FFT), preconditioned by its near-diagonal band (|i - j| <= KRYLOV_BAND, banded LU) with the
@@ -544,7 +505,9 @@ class _Solver:
         return d if ok else None
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
-              cav=None):
+              cav=None, krylov: bool | None = None):
+        """Newton for one step; krylov chooses the linear solver (None: the solver's own choice)."""
+        krylov = self.krylov_newton if krylov is None else krylov
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
         ps = self.p_scale
@@ -575,23 +538,18 @@ class _Solver:
             R[fixed] = p[fixed]
             eload = (dx * p.sum() - st.w) / st.w
             # a Krylov step always uses the current Jacobian; the dense path factors only when needed
-            fresh = self.krylov_newton or self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not KRYLOV and not WOODBURY
+            fresh = krylov or self.lu is None or stalled or (REFACTOR_ON_SET_CHANGE and not WOODBURY
                                                    and not np.array_equal(fixed, self.fixed))
-            if fresh and not self.krylov_newton:
+            if fresh and not krylov:
                 self._factor(p, F, st, fixed)
             res = -np.concatenate([R, [eload]])
             d = None
-            if self.krylov_newton:           # every Krylov step uses the current Jacobian
+            if krylov:                       # every Krylov step uses the current Jacobian
                 d = self._krylov_step(p, F, st, fixed, res)
                 if d is None:                # GMRES failed: this step by dense LU
                     self.n_fallback += 1
                     self._factor(p, F, st, fixed)
                     d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
-            elif not fresh and KRYLOV:
-                d = self._krylov(p, F, st, fixed, res)
-                if d is None:            # the old LU no longer preconditions well enough
-                    self._factor(p, F, st, fixed)
-                    fresh = True
             if d is None:
                 d = self._lin_solve(p, F, st, fixed, res)
                 if d is None:
@@ -599,7 +557,7 @@ class _Solver:
                     fresh = True
                     d = sla.lu_solve(self.lu, res * self.row_scale, check_finite=False)
             mx = np.abs(d[:n]).max()
-            if not fresh and not KRYLOV and mx > 0.5 * last_dp:
+            if not fresh and mx > 0.5 * last_dp:
                 # the reused Jacobian does not contract: refactor at this iterate and redo the step
                 self._factor(p, F, st, fixed)
                 fresh = True
@@ -654,7 +612,7 @@ class _Solver:
                 fixed = fixed & ~viol
                 last_dp = math.inf
                 continue
-            stalled = (not fresh) and not KRYLOV and mx > CHORD_RATE * last_dp   # the reused Jacobian contracts too slowly
+            stalled = (not fresh) and mx > CHORD_RATE * last_dp   # the reused Jacobian contracts too slowly
             last_dp = mx
         raise ConvergenceError(where, mx, f"Newton did not converge in {max_iter} iterations; load error {eload:.2e}")
 
@@ -935,46 +893,43 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         # the semi-smooth iteration is path-dependent at asperity contacts: a step that fails with
         # every split is retried with the other linear solver (a different path to the same equations)
         home = solver.krylov_newton
-        try:
-            for krylov in (home, not home):
-                solver.krylov_newton = krylov
-                for depth in range(MAX_SPLIT + 1):
-                    nsub = 2**depth
-                    try:
-                        pp, hh, mm, cc = p, h0, m_prev, cav
-                        its_tot = 0
-                        for j in range(1, nsub + 1):
-                            a = j / nsub
-                            st = full_step(k, m_prev, m_prev2) if nsub == 1 else _Step(
-                                W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
-                                U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
-                                rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
-                                nsub / dt, mm)   # substeps: backward Euler
-                            wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
-                            pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc)
-                            mm, cc = F.carry, F.cav
-                            its_tot += its
-                        if nsub > 1 and POLISH_SPLITS:
-                            # the substeps are a continuation path: solve the step's own (unsplit,
-                            # BDF2) equations from their end, so that whether a step needed a split
-                            # does not change its result (a split changes the squeeze scheme: the
-                            # rough EHL map jumped by 23 % in Fs for a 1e-8 load change)
-                            try:
-                                st1 = full_step(k, m_prev, m_prev2)
-                                pq, hq, Fq, itq, _, elq = solver.solve(pp, hh, st1, where + " (after split)", cav=cc)
-                                pp, hh, F, st, eload = pq, hq, Fq, st1, elq
-                                its_tot += itq
-                                polished.append(k)
-                            except ConvergenceError:
-                                solver.lu = None     # keep the split solution (first-order squeeze)
-                        if krylov != home:
-                            switched.append(k)
-                        return pp, hh, F, st, its_tot, eload, depth
-                    except ConvergenceError as exc:
-                        err = exc
-                        solver.lu = None
-        finally:
-            solver.krylov_newton = home
+        for krylov in (home, not home):
+            for depth in range(MAX_SPLIT + 1):
+                nsub = 2**depth
+                try:
+                    pp, hh, mm, cc = p, h0, m_prev, cav
+                    its_tot = 0
+                    for j in range(1, nsub + 1):
+                        a = j / nsub
+                        st = full_step(k, m_prev, m_prev2) if nsub == 1 else _Step(
+                            W[k - 1] + a * (W[k] - W[k - 1]), REQ[k - 1] + a * (REQ[k] - REQ[k - 1]),
+                            U1[k - 1] + a * (U1[k] - U1[k - 1]), U2[k - 1] + a * (U2[k] - U2[k - 1]),
+                            rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
+                            nsub / dt, mm)   # substeps: backward Euler
+                        wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
+                        pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc, krylov=krylov)
+                        mm, cc = F.carry, F.cav
+                        its_tot += its
+                    if nsub > 1 and POLISH_SPLITS:
+                        # the substeps are a continuation path: solve the step's own (unsplit,
+                        # BDF2) equations from their end, so that whether a step needed a split
+                        # does not change its result (a split changes the squeeze scheme: the
+                        # rough EHL map jumped by 23 % in Fs for a 1e-8 load change)
+                        try:
+                            st1 = full_step(k, m_prev, m_prev2)
+                            pq, hq, Fq, itq, _, elq = solver.solve(pp, hh, st1, where + " (after split)", cav=cc,
+                                                                     krylov=krylov)
+                            pp, hh, F, st, eload = pq, hq, Fq, st1, elq
+                            its_tot += itq
+                            polished.append(k)
+                        except ConvergenceError:
+                            solver.lu = None     # keep the split solution (first-order squeeze)
+                    if krylov != home:
+                        switched.append(k)
+                    return pp, hh, F, st, its_tot, eload, depth
+                except ConvergenceError as exc:
+                    err = exc
+                    solver.lu = None
         raise ConvergenceError(err.where, err.residual, err.detail + "; every split failed with both linear solvers")
 
     switched: list[int] = []     # steps solved by the other linear solver (advance)

@@ -254,10 +254,8 @@ def test_mass_conservation_in_transient_squeeze():
             c += 1
         while b > 1 and p[b - 1] > 0:
             b -= 1
-        def face(i):   # the solver's face coefficient at i + 1/2
-            if ehl.FACE_MEAN == "arithmetic":
-                return 0.5 * (f[i] + f[i + 1])
-            return 2 * f[i] * f[i + 1] / (f[i] + f[i + 1])
+        def face(i):   # the solver's face coefficient at i + 1/2 (arithmetic mean, core/ehl._faces)
+            return 0.5 * (f[i] + f[i + 1])
         q_in = ur * m[b - 1] - face(b - 1) * (p[b] - p[b - 1]) / dx
         q_out = ur * m[c] - face(c) * (p[c + 1] - p[c]) / dx
         storage = dx * np.sum(m[b:c + 1] - mold[b:c + 1]) / dt * (1.5 if k >= 2 else 1.0)
@@ -317,7 +315,7 @@ def test_a_step_failing_with_every_split_is_retried_with_the_other_linear_solver
     orig = ehl._Solver.solve
 
     def krylov_fails(self, p, h0, st, where, *a, **k):
-        if self.krylov_newton and "steady" not in where:
+        if k.get("krylov", self.krylov_newton) and "steady" not in where:
             raise ConvergenceError(where, 1.0, "forced")
         return orig(self, p, h0, st, where, *a, **k)
 
