@@ -106,6 +106,8 @@ KRYLOV_NEWTON_MAX = 80           # GMRES iterations (x KRYLOV_RESTARTS) before f
 KRYLOV_RESTARTS = 3
 DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
+FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
+FB_FULL_SYSTEM = False           # Fischer-Burmeister: solve the 2N + 1 system (check of _fb_step)
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
 
@@ -201,17 +203,24 @@ class _Step:
 
 
 class _Fields:
-    __slots__ = ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m", "carry", "cav")
+    __slots__ = ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m", "carry", "cav", "theta", "open", "dopen")
 
 
-def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray) -> _Fields:
+def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray, theta: np.ndarray | None = None) -> _Fields:
     """Film, lubricant properties, flow coefficient and their derivatives for pressure p; cav is the
-    cavitated set used for the mass carried through cavitation."""
+    cavitated set used for the mass carried through cavitation (active set), or theta the fill
+    fraction of every node (complementarity "fischer_burmeister": mass rho theta h)."""
     F = _Fields()
     x = grid.x
     h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
-    rho, drho = lb.rho(p)
-    eta, dlneta = lb.eta(p)
+    # lubricant properties at p >= 0 (a Fischer-Burmeister iterate may be slightly negative)
+    neg = p < 0.0
+    pc = np.maximum(p, 0.0)
+    rho, drho = lb.rho(pc)
+    eta, dlneta = lb.eta(pc)
+    if neg.any():
+        drho = np.where(neg, 0.0, drho)
+        dlneta = np.where(neg, 0.0, dlneta)
     contact = h <= CONTACT_FILM_M
     hp = np.maximum(h, CONTACT_FILM_M)
     s = eta * abs(st.us) / (lb.tau0 * hp)
@@ -227,20 +236,37 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray) -> _Fields:
     F.f = f
     F.fh = np.where(contact, 0.0, c0 * (3.0 * hp * hp - h3 * s2 / ((1.0 + s2) * hp)))
     F.fp = f * (drho / rho - dlneta / (1.0 + s2))
-    F.m = rho * h
-    F.cav = cav
-    F.carry = kern.carried_mass(F.m, rho * CONTACT_FILM_M, cav)
+    F.theta = theta
+    F.open = F.dopen = None
+    if theta is None:
+        F.m = rho * h
+        F.cav = cav
+        F.carry = kern.carried_mass(F.m, rho * CONTACT_FILM_M, cav)
+    else:
+        # JFO: the node holds rho theta h and passes it on; below the contact film the gap is h_c
+        # (an asperity contact holds rho theta h_c; its pressure comes from h = h_c, see solve_fb)
+        F.m = rho * theta * hp
+        F.carry = F.m
+        F.cav = np.zeros(p.shape[0], dtype=bool)
+        # openness of the gap: 0 at the contact film, 1 from 2 h_c on (smoothstep); a face conducts
+        # pressure flow in proportion to the openness of both its nodes, so that a closed asperity
+        # contact does not pass lubricant through itself (the arithmetic face mean alone would)
+        t = np.clip((h - CONTACT_FILM_M) / CONTACT_FILM_M, 0.0, 1.0)
+        F.open = t * t * (3.0 - 2.0 * t)
+        F.dopen = 6.0 * t * (1.0 - t) / CONTACT_FILM_M
     return F
 
 
-def _faces(f):
+def _faces(f, op=None):
     """East and west face flow coefficients: the arithmetic mean (f_i + f_(i+1)) / 2 (Venner &
     Lubrecht). Why not the harmonic mean 2 f_i f_(i+1) / (f_i + f_(i+1)) (no pressure flow next to a
     closed gap): it makes a node's outflow ~ f_i(p_i) (p_(i+1) - p_i), which has a maximum at
     p_i - p_(i+1) = 1/alpha; past it the discrete problem has no nearby solution (measured: Newton
     stalled at the outlet of the 30 C engagement, step 134, where f falls 430x within one cell)."""
     a, b, c = f[:-2], f[1:-1], f[2:]
-    return 0.5 * (b + c), 0.5 * (a + b)
+    if op is None:
+        return 0.5 * (b + c), 0.5 * (a + b)
+    return 0.5 * (b + c) * op[1:-1] * op[2:], 0.5 * (a + b) * op[:-2] * op[1:-1]
 
 
 # d fe / d f_i, d fe / d f_(i+1), d fw / d f_(i-1), d fw / d f_i of the arithmetic mean
@@ -249,7 +275,7 @@ FACE_WEIGHTS = (0.5, 0.5, 0.5, 0.5)
 
 def _residual(p, F: _Fields, st: _Step, dx: float) -> np.ndarray:
     f, m, carry = F.f, F.m, F.carry
-    fe, fw = _faces(f)
+    fe, fw = _faces(f, F.open)
     R = np.empty_like(p)
     R[0] = p[0]
     R[-1] = p[-1]
@@ -271,29 +297,71 @@ def _bands(p, F: _Fields, st: _Step, dx: float, fixed: np.ndarray):
     i = slice(1, n - 1)
     dpe = (p[2:] - p[1:-1]) / dx2
     dpw = (p[1:-1] - p[:-2]) / dx2
-    fe, fw = _faces(f)
+    fe, fw = _faces(f, F.open)
     we_i, we_e, ww_w, ww_i = FACE_WEIGHTS
+    if F.open is not None:
+        op, dop = F.open, F.dopen
+        we_i = we_e = 0.5 * op[1:-1] * op[2:]
+        ww_w = ww_i = 0.5 * op[:-2] * op[1:-1]
     c = ur / dx + idt
-    up = np.where(F.cav[:-2] | (h[:-2] < CONTACT_FILM_M), 0.0, ur / dx)   # upwind neighbour in full film
-    # node 0 (a boundary, always "held") carries its full film m_0 = rho_0 h_0 (carried_mass)
-    up[0] = 0.0 if h[0] < CONTACT_FILM_M else ur / dx
-    ap[0, i] = fw / dx2 - ww_w * fp[:-2] * dpw + up * h[:-2] * drho[:-2]
-    ap[1, i] = -(fe + fw) / dx2 + fp[1:-1] * (we_i * dpe - ww_i * dpw) - c * h[1:-1] * drho[1:-1]
+    if F.theta is None:
+        up = np.where(F.cav[:-2] | (h[:-2] < CONTACT_FILM_M), 0.0, ur / dx)   # upwind neighbour in full film
+        # node 0 (a boundary, always "held") carries its full film m_0 = rho_0 h_0 (carried_mass)
+        up[0] = 0.0 if h[0] < CONTACT_FILM_M else ur / dx
+    else:
+        up = np.full(n - 2, ur / dx)      # JFO: every node carries its own mass rho theta h
+    # mass m = rho h (active set) or rho theta max(h, h_c) (JFO): d m / d p = (m / rho) d rho / d p
+    th = np.ones(n) if F.theta is None else F.theta * (h > CONTACT_FILM_M)
+    mr = F.m / rho
+    ap[0, i] = fw / dx2 - ww_w * fp[:-2] * dpw + up * mr[:-2] * drho[:-2]
+    ap[1, i] = -(fe + fw) / dx2 + fp[1:-1] * (we_i * dpe - ww_i * dpw) - c * mr[1:-1] * drho[1:-1]
     ap[2, i] = fe / dx2 + we_e * fp[2:] * dpe
-    ah[0, i] = -ww_w * fh[:-2] * dpw + up * rho[:-2]
-    ah[1, i] = fh[1:-1] * (we_i * dpe - ww_i * dpw) - c * rho[1:-1]
+    ah[0, i] = -ww_w * fh[:-2] * dpw + up * rho[:-2] * th[:-2]
+    ah[1, i] = fh[1:-1] * (we_i * dpe - ww_i * dpw) - c * rho[1:-1] * th[1:-1]
     ah[2, i] = we_e * fh[2:] * dpe
+    if F.open is not None:       # the faces' openness factors depend on the gaps of their nodes
+        se, sw = 0.5 * (f[1:-1] + f[2:]), 0.5 * (f[:-2] + f[1:-1])
+        ah[0, i] -= sw * dop[:-2] * op[1:-1] * dpw
+        ah[1, i] += se * dop[1:-1] * op[2:] * dpe - sw * op[:-2] * dop[1:-1] * dpw
+        ah[2, i] += se * op[1:-1] * dop[2:] * dpe
     ap[:, fixed] = 0.0
     ah[:, fixed] = 0.0
     ap[1, fixed] = 1.0
     return ap, ah
 
 
+def _theta_bands(F: _Fields, st: _Step, dx: float):
+    """d R_i / d theta_(i-1) and d R_i / d theta_i of the Reynolds rows (fill fractions, JFO)."""
+    n = F.h.shape[0]
+    c = st.ur / dx + st.inv_dt
+    sub = np.zeros(n)
+    diag = np.zeros(n)
+    up = st.ur / dx
+    hm = np.maximum(F.h, CONTACT_FILM_M)
+    sub[1:-1] = up * F.rho[:-2] * hm[:-2]
+    diag[1:-1] = -c * F.rho[1:-1] * hm[1:-1]
+    return sub, diag
+
+
+def _fischer_burmeister(p, theta, p_scale):
+    """phi(a, b) = a + b - sqrt(a^2 + b^2) with a = p / p_scale, b = 1 - theta (zero exactly when a >= 0,
+    b >= 0, a b = 0: full film, or cavitated at p = 0 with a partly filled gap) and its partial
+    derivatives (d phi / d a, d phi / d b), with the usual choice 1 - 1/sqrt(2) at a = b = 0."""
+    a = p / p_scale
+    b = 1.0 - theta
+    r = np.hypot(a, b)
+    deg = r == 0.0
+    rr = np.where(deg, 1.0, r)
+    da = np.where(deg, 1.0 - math.sqrt(0.5), 1.0 - a / rr)
+    db = np.where(deg, 1.0 - math.sqrt(0.5), 1.0 - b / rr)
+    return a + b - r, da, db
+
+
 def _diag(p, F: _Fields, st: _Step, dx: float, k0: float) -> np.ndarray:
     """Diagonal of d R / d p (with the self-influence K0 of the deflection), negative."""
     f = F.f
     d = np.full(p.shape[0], -1.0)
-    fe, fw = _faces(f)
+    fe, fw = _faces(f, F.open)
     c = st.ur / dx + st.inv_dt
     d[1:-1] = -(fe + fw) / dx**2 - c * (F.rho[1:-1] * k0 + F.h[1:-1] * F.drho[1:-1])
     return np.minimum(d, -1e-300)
@@ -395,8 +463,11 @@ class _Solver:
     Newton update would go negative). After FREEZE_AFTER iterations the cavitated set may only grow
     (free nodes driven negative join it), which rules out cycling between sets."""
 
-    def __init__(self, grid: Grid, lb: _Lub, p_scale: float, h_scale: float, linear_solver: str = "auto"):
+    def __init__(self, grid: Grid, lb: _Lub, p_scale: float, h_scale: float, linear_solver: str = "auto",
+                 complementarity: str = "active_set"):
         self.grid, self.lb = grid, lb
+        self.complementarity = complementarity
+        self.theta_last = None
         if linear_solver == "auto":
             linear_solver = "krylov" if grid.n > KRYLOV_NEWTON_MIN_N else "dense"
         self.krylov_newton = linear_solver == "krylov"
@@ -504,9 +575,251 @@ class _Solver:
         self.n_fft += its
         return d if ok else None
 
+    def _fb_system(self, p, h0, theta, st: _Step):
+        """Fields and rows of the Fischer-Burmeister system (see solve_fb) at (p, h0, theta)."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ps, hs = self.p_scale, self.h_scale
+        F = _fields(p, h0, st, grid, self.lb, np.zeros(n, dtype=bool), theta)
+        self.n_fft += 1
+        R = _residual(p, F, st, dx)
+        R[0], R[-1] = p[0], p[-1]
+        a_p = p / ps
+        # the gap in units of the contact film: only a node near contact takes the gap branch
+        a_g = (F.h - CONTACT_FILM_M) / (FB_GAP_SCALE * CONTACT_FILM_M)
+        gap = a_g < a_p
+        phi, da, db = _fischer_burmeister(np.where(gap, a_g, a_p) * ps, theta, ps)
+        phi[0], phi[-1] = theta[0] - 1.0, theta[-1] - 1.0      # end nodes: theta = 1
+        resid = np.concatenate([R, phi, [(dx * p.sum() - st.w) / st.w]])
+        return F, resid, da, db, gap
+
+    def _fb_jacobian(self, p, F, da, db, gap, st: _Step):
+        """Dense Jacobian of _fb_system's rows in the unknowns (dp / p_H, dtheta, dh0 / h_s)."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ps, hs = self.p_scale, self.h_scale
+        K = grid.dense
+        idx = np.arange(n)
+        ends = np.zeros(n, dtype=bool)
+        ends[0] = ends[-1] = True
+        ap, ah = _bands(p, F, st, dx, ends)
+        tsub, tdiag = _theta_bands(F, st, dx)
+        m = 2 * n + 1
+        J = np.zeros((m, m))
+        Jr = J[:n, :n]
+        np.multiply(ah[1][:, None], K, out=Jr)
+        Jr[1:, :] += ah[0][1:, None] * K[:-1, :]
+        Jr[:-1, :] += ah[2][:-1, None] * K[1:, :]
+        Jr[idx, idx] += ap[1]
+        Jr[idx[1:], idx[:-1]] += ap[0][1:]
+        Jr[idx[:-1], idx[1:]] += ap[2][:-1]
+        Jr *= ps
+        J[idx, n + idx] = tdiag
+        J[idx[1:], n + idx[:-1]] = tsub[1:]
+        J[:n, m - 1] = (ah[0] + ah[1] + ah[2]) * hs
+        # phi rows: d phi = da d(min(p / p_H, (h - h_c) / h_c)) - db dtheta
+        g = gap & ~ends
+        pr = ~gap & ~ends
+        J[n + idx[pr], idx[pr]] = da[pr]
+        J[n + idx[g], :n] = (da[g] / (FB_GAP_SCALE * CONTACT_FILM_M))[:, None] * K[g, :] * ps
+        J[n + idx[g], m - 1] = da[g] * hs / (FB_GAP_SCALE * CONTACT_FILM_M)
+        J[n + idx, n + idx] = -db
+        J[n, n] = J[2 * n - 1, 2 * n - 1] = 1.0
+        J[m - 1, :n] = dx / st.w * ps
+        return J
+
+    def _fb_step(self, p, F, resid, da, db, gap, st: _Step, krylov: bool):
+        """Newton step (dp, dtheta, dh0) of the Fischer-Burmeister system with the phi rows of the
+        pressure-branch nodes eliminated: there phi is local, so the node's update is written as
+        dp = p_H (db t + particular), dtheta = da t + particular with one unknown t (film: t = dp / p_H;
+        cavitated: t = dtheta). Only the gap-branch nodes (near an asperity contact, phi depends on the
+        gap and so on every pressure) keep dp and dtheta as unknowns and their phi rows. The system has
+        n + k + 1 unknowns (k gap-branch nodes, typically a few) instead of 2 n + 1."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ps, hs, hc = self.p_scale, self.h_scale, FB_GAP_SCALE * CONTACT_FILM_M
+        ends = np.zeros(n, dtype=bool)
+        ends[0] = ends[-1] = True
+        G = np.nonzero(gap & ~ends)[0]
+        k = G.shape[0]
+        R, phi, eload = resid[:n], resid[n:2 * n].copy(), resid[-1]
+        pb = ~gap | ends                                  # pressure-branch nodes (and the ends)
+        a1, b1 = np.where(pb, da, 0.0), np.where(pb, db, 1.0)
+        a1[ends], b1[ends] = 0.0, 1.0
+        phi[ends] = 0.0                                    # theta = 1 at the ends (kept, not solved)
+        den = np.where(pb, a1 * a1 + b1 * b1, 1.0)
+        a_part = np.where(pb, -phi * a1 / den, 0.0)
+        t_part = np.where(pb, phi * b1 / den, 0.0)
+        ap, ah = _bands(p, F, st, dx, ends)
+        tsub, tdiag = _theta_bands(F, st, dx)
+        dp_part = ps * a_part
+        Kdp = grid.deflect(dp_part)
+        self.n_fft += 1
+        jp = (kern.band_apply(ap, dp_part) + kern.band_apply(ah, Kdp) + tdiag * t_part
+              + np.concatenate([[0.0], tsub[1:] * t_part[:-1]]))
+        m = n + k + 1
+        rhs = np.empty(m)
+        rhs[:n] = -R - jp
+        rhs[n:n + k] = -phi[G] - da[G] / hc * Kdp[G] if k else 0.0
+        rhs[-1] = -eload - dx / st.w * dp_part.sum()
+        J = np.zeros((m, m))
+        J0 = np.empty((n + 1, n + 1))
+        rs0 = kern.bordered_jacobian(ap, ah, grid.kern, dx / st.w, ps, hs, J0)
+        J0 /= rs0[:, None]                                 # unscaled: p_H (A_p + A_h K), h_s A_h 1
+        J[:n, :n] = J0[:n, :n] * b1[None, :]
+        idx = np.arange(n)
+        J[idx, idx] += tdiag * a1
+        J[idx[1:], idx[:-1]] += tsub[1:] * a1[:-1]
+        J[:n, -1] = J0[:n, n]
+        J[-1, :n] = J0[n, :n] * b1
+        if k:
+            # dtheta columns of the gap-branch nodes (own row and the row downstream)
+            J[G, n + np.arange(k)] = tdiag[G]
+            dn = G + 1 < n
+            J[G[dn] + 1, n + np.arange(k)[dn]] = tsub[G[dn] + 1]
+            # their phi rows: da / h_c (K dp + dh0) - db dtheta
+            J[n:n + k, :n] = (da[G] / hc)[:, None] * grid.dense[G, :] * ps * b1[None, :]
+            J[n + np.arange(k), n + np.arange(k)] = -db[G]
+            J[n:n + k, -1] = da[G] * hs / hc
+        rs = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
+        J *= rs[:, None]
+        d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
+        self.n_factor += 1
+        t = d[:n]
+        dp = ps * (b1 * t + a_part)
+        dth = a1 * t + t_part
+        if k:
+            dth[G] = d[n:n + k]
+        dth[ends] = 0.0
+        # merit weights: the rows' scales (Reynolds, load) and 1 for phi
+        self.row_scale = np.concatenate([rs[:n], np.ones(n), rs[-1:]])
+        return dp, dth, d[-1] * hs
+
+    def solve_fb(self, p, h0, st: _Step, where: str, max_iter: int | None = None, krylov: bool | None = None,
+                 theta=None):
+        """Newton for one step with mass-conserving (JFO) cavitation and asperity contact as one
+        complementarity (complementarity "fischer_burmeister"). Unknowns: p, the fill fraction theta
+        of every node and h0. Rows: Reynolds with the mass rho theta h; for every node
+        phi(min(p / p_H, (h - h_c) / h_c), 1 - theta) = 0 (Fischer-Burmeister): a node is in full film
+        (theta = 1, p >= 0, h >= h_c), cavitated (p = 0, theta <= 1) or an asperity contact (h = h_c,
+        p >= 0, theta <= 1: the gap closed to the contact film, its fluid content from its own mass
+        balance); and the load balance. No node classes switch: the discrete solution is a root of
+        one semismooth system (Woloszynski et al. 2015 solve the JFO complementarity the same way)."""
+        n = self.grid.n
+        ps, hs = self.p_scale, self.h_scale
+        max_iter = MAX_NEWTON if max_iter is None else max_iter
+        # start from the given fill fractions, else from the last converged solve (only a first guess)
+        if theta is None:
+            theta = self.theta_last if self.theta_last is not None and self.theta_last.shape[0] == n else np.ones(n)
+        theta = np.minimum(theta, 1.0)
+        theta[0] = theta[-1] = 1.0
+        cap = MAX_STEP * max(1.0, float(p.max()) / ps)
+        F, resid, da, db, gap = self._fb_system(p, h0, theta, st)
+        mx = math.inf
+        self.last_step = 1.0
+        for it in range(max_iter):
+            if FB_FULL_SYSTEM:
+                J = self._fb_jacobian(p, F, da, db, gap, st)
+                rs = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
+                J *= rs[:, None]
+                d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), -resid * rs,
+                                 check_finite=False)
+                self.n_factor += 1
+                dp, dth, dh0 = d[:n] * ps, d[n:2 * n], d[-1] * hs
+            else:
+                dp, dth, dh0 = self._fb_step(p, F, resid, da, db, gap, st, bool(krylov))
+                rs = self.row_scale
+            mx = max(np.abs(dp).max() / ps, np.abs(dth).max())
+            lam = 1.0 if mx < cap else cap / mx
+            m0 = np.linalg.norm(resid * rs)
+            for _ in range(LINE_SEARCH):
+                pt, tt = p + lam * dp, theta + lam * dth
+                Ft, rt, dat, dbt, gt = self._fb_system(pt, h0 + lam * dh0, tt, st)
+                if np.linalg.norm(rt * rs) <= (1.0 - 1e-4 * lam) * m0 or mx * lam < TOL_DP:
+                    break
+                lam *= 0.5
+            p, theta, h0 = pt, tt, h0 + lam * dh0
+            F, resid, da, db, gap = Ft, rt, dat, dbt, gt
+            self.last_step = mx
+            self.n_iter += 1
+            eload = abs(resid[-1])
+            if DEBUG:
+                print(f"  fb it {it} mx {mx:.3e} lam {lam:.2f} eload {eload:.2e} |phi| {np.abs(resid[n:-1]).max():.2e} "
+                      f"cavitated {int(((theta < 1 - 1e-9) & ~gap).sum())} gap-branch {int(gap.sum())} "
+                      f"theta min {theta.min():.3f} h min {F.h.min():.2e}")
+            if mx * lam < TOL_DP and mx < 10 * TOL_DP and eload < TOL_LOAD:
+                # the solution: p >= 0, h >= h_c and theta <= 1 to the Newton tolerance; clip the round-off
+                p = np.maximum(p, 0.0)
+                theta = np.minimum(theta, 1.0)
+                F = self._fb_system(p, h0, theta, st)[0]
+                F.contact = F.h <= CONTACT_FILM_M * (1.0 + 1e-6)
+                self.theta_last = theta
+                return p, h0, F, it + 1, mx, eload
+        raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO) did not converge in {max_iter} "
+                               f"iterations; load error {abs(resid[-1]):.2e}")
+
+    def _fb_dense(self, ap, ah, tsub, tdiag, da, db, st, rhs):
+        """J_t by the dense bordered Jacobian, its columns scaled by db' and the theta bands added."""
+        grid, n = self.grid, self.grid.n
+        J = np.empty((n + 1, n + 1))
+        rs = kern.bordered_jacobian(ap, ah, grid.kern, grid.dx / st.w, self.p_scale, self.h_scale, J)
+        J[:, :n] *= db
+        idx = np.arange(n)
+        J[idx, idx] += rs[:n] * tdiag * da
+        J[idx[1:], idx[:-1]] += rs[1:n] * tsub[1:] * da[:-1]
+        self.row_scale = rs
+        self.n_factor += 1
+        return sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
+
+    def _fb_krylov(self, ap, ah, tsub, tdiag, da, db, st, rhs):
+        """J_t by right-preconditioned GMRES (matrix-free, deflection by FFT); preconditioner: its
+        band |i - j| <= KRYLOV_BAND with the h0 column and load row eliminated exactly."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ps, hs, q = self.p_scale, self.h_scale, KRYLOV_BAND
+        ab = np.zeros((3 * q + 1, n))
+        col = np.empty(n)
+        rs = np.empty(n + 1)
+        kern.banded_jacobian(ap, ah, grid.kern, q, ps, hs, ab, col, rs)
+        rs[n] = st.w / (dx * ps)
+        ab *= db[None, :]                      # band storage: column j of ab is column j of J
+        ab[2 * q] += rs[:n] * tdiag * da
+        ab[2 * q + 1, :-1] += rs[1:n] * tsub[1:] * da[:-1]
+        lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
+        if info != 0:
+            return None
+        g, _ = lapack.dgbtrs(lu, q, q, col, piv)
+        load = db                              # the scaled load row in the t unknowns
+        lg = load @ g
+        if lg == 0.0 or not np.isfinite(lg):
+            return None
+        self.row_scale = rs
+        self.n_factor += 1
+
+        def psolve(r):
+            y, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
+            z = (load @ y - r[n]) / lg
+            return np.concatenate([y - g * z, [z]])
+
+        def mv(v):
+            dp = ps * db * v[:n]
+            dt = da * v[:n]
+            dh = grid.deflect(dp) + v[n] * hs
+            y = np.empty(n + 1)
+            y[:n] = (kern.band_apply(ap, dp) + kern.band_apply(ah, dh) + tdiag * dt
+                     + np.concatenate([[0.0], tsub[1:] * dt[:-1]]))
+            y[n] = dx / st.w * dp.sum()
+            return y * rs
+
+        rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
+        d, its, ok = _gmres(mv, psolve, rhs * rs, rtol, KRYLOV_NEWTON_MAX, KRYLOV_RESTARTS)
+        self.n_gmres += its
+        self.n_fft += its
+        return d if ok else None
+
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
               cav=None, krylov: bool | None = None):
-        """Newton for one step; krylov chooses the linear solver (None: the solver's own choice)."""
+        """Newton for one step; krylov chooses the linear solver (None: the solver's own choice).
+        Complementarity "fischer_burmeister": solve_fb (cav is not used; the fill fractions of the
+        last converged solve are the first guess)."""
+        if self.complementarity == "fischer_burmeister":
+            return self.solve_fb(p, h0, st, where, max_iter, krylov)
         krylov = self.krylov_newton if krylov is None else krylov
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
@@ -878,7 +1191,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
 
     def full_step(k, m_prev, m_prev2):
         """The unsplit step k - 1 -> k (BDF2 squeeze when two previous steps exist)."""
-        if m_prev2 is not None and BDF2:
+        # JFO (Fischer-Burmeister): backward Euler, which keeps the fill fraction >= 0 (a node's new
+        # mass is a convex combination of its old mass and the inflow); BDF2 is not positivity
+        # preserving and gave negative masses where a node closes to an asperity contact in a step
+        if m_prev2 is not None and BDF2 and options.complementarity != "fischer_burmeister":
             idt, mh = 1.5 / dt, (4.0 * m_prev - m_prev2) / 3.0
         else:
             idt, mh = 1.0 / dt, m_prev
@@ -946,7 +1262,8 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     snap_idx = np.unique(np.linspace(0, nt - 1, snapshots).round().astype(int)) if snapshots > 0 else np.zeros(0, int)
     snap_p, snap_h = [], []
     ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), ep))
-    solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()), options.linear_solver)
+    solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()), options.linear_solver,
+                     options.complementarity)
     p = None
     h0 = 0.0
     m_prev = m_prev2 = None

@@ -123,3 +123,4 @@ def band_apply(a, x):
             v += a[2, i] * x[i + 1]
         y[i] = v
     return y
+
