@@ -280,7 +280,10 @@ class EHLOptions:
     friction_form: str = "paper"          # "paper": eta*/h Couette (Eq. 7-8, defines cm); "eyring": tau0 asinh
     steps_per_engagement: int = 0         # 0: rule-based (roughness advected one cell a step)
     linear_solver: str = "auto"           # Newton steps: "dense" LU, "krylov" (banded-preconditioned GMRES), "auto" by N
-    complementarity: str = "active_set"   # cavitation p >= 0: "active_set" or "fischer_burmeister" (no node classes)
+    # cavitation and asperity contact: "fischer_burmeister" (mass-conserving JFO cavitation, contacts
+    # closed to h_c, one semismooth system), "active_set" (Reynolds cavitation condition, Hu & Zhu's
+    # reduced equation in contacts), "auto": fischer_burmeister for rough surfaces, active_set smooth
+    complementarity: str = "auto"
 
     def __post_init__(self):
         check_int("ehl.grid_points", self.grid_points, 64, 65536)
@@ -288,7 +291,7 @@ class EHLOptions:
         check_choice("ehl.friction_form", self.friction_form, ("paper", "eyring"))
         check_int("ehl.steps_per_engagement", self.steps_per_engagement, 0, 10**6)
         check_choice("ehl.linear_solver", self.linear_solver, ("auto", "dense", "krylov"))
-        check_choice("ehl.complementarity", self.complementarity, ("active_set", "fischer_burmeister"))
+        check_choice("ehl.complementarity", self.complementarity, ("auto", "active_set", "fischer_burmeister"))
 
 
 @dataclass(frozen=True)

@@ -106,6 +106,8 @@ KRYLOV_NEWTON_MAX = 80           # GMRES iterations (x KRYLOV_RESTARTS) before f
 KRYLOV_RESTARTS = 3
 DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
+DENSE_DEFLECTION_MAX_N = 256     # deflection by the dense Toeplitz product up to this N, by FFT above
+FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_FULL_SYSTEM = False           # Fischer-Burmeister: solve the 2N + 1 system (check of _fb_step)
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
@@ -134,6 +136,8 @@ class Grid:
         self._dense = None
 
     def deflect(self, p: np.ndarray) -> np.ndarray:
+        if self.n <= DENSE_DEFLECTION_MAX_N:      # small grids: the matrix product beats the FFT's call overhead
+            return self.dense @ p
         return sfft.irfft(sfft.rfft(p, self.nfft) * self.kf, self.nfft)[: self.n]
 
     @property
@@ -659,29 +663,16 @@ class _Solver:
         rhs[:n] = -R - jp
         rhs[n:n + k] = -phi[G] - da[G] / hc * Kdp[G] if k else 0.0
         rhs[-1] = -eload - dx / st.w * dp_part.sum()
-        J = np.zeros((m, m))
-        J0 = np.empty((n + 1, n + 1))
-        rs0 = kern.bordered_jacobian(ap, ah, grid.kern, dx / st.w, ps, hs, J0)
-        J0 /= rs0[:, None]                                 # unscaled: p_H (A_p + A_h K), h_s A_h 1
-        J[:n, :n] = J0[:n, :n] * b1[None, :]
-        idx = np.arange(n)
-        J[idx, idx] += tdiag * a1
-        J[idx[1:], idx[:-1]] += tsub[1:] * a1[:-1]
-        J[:n, -1] = J0[:n, n]
-        J[-1, :n] = J0[n, :n] * b1
-        if k:
-            # dtheta columns of the gap-branch nodes (own row and the row downstream)
-            J[G, n + np.arange(k)] = tdiag[G]
-            dn = G + 1 < n
-            J[G[dn] + 1, n + np.arange(k)[dn]] = tsub[G[dn] + 1]
-            # their phi rows: da / h_c (K dp + dh0) - db dtheta
-            J[n:n + k, :n] = (da[G] / hc)[:, None] * grid.dense[G, :] * ps * b1[None, :]
-            J[n + np.arange(k), n + np.arange(k)] = -db[G]
-            J[n:n + k, -1] = da[G] * hs / hc
-        rs = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
-        J *= rs[:, None]
-        d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
-        self.n_factor += 1
+        sol = self._fb_krylov(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs) if krylov else None
+        if krylov and sol is None:
+            self.n_fallback += 1          # GMRES failed: this step by dense LU
+        if sol is None:
+            J = np.empty((m, m))
+            rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, dx / st.w, ps, hs, hc, J)
+            d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
+            self.n_factor += 1
+        else:
+            d, rs = sol
         t = d[:n]
         dp = ps * (b1 * t + a_part)
         dth = a1 * t + t_part
@@ -704,7 +695,10 @@ class _Solver:
         one semismooth system (Woloszynski et al. 2015 solve the JFO complementarity the same way)."""
         n = self.grid.n
         ps, hs = self.p_scale, self.h_scale
-        max_iter = MAX_NEWTON if max_iter is None else max_iter
+        krylov = self.krylov_newton if krylov is None else krylov
+        # semismooth Newton can wander for a while before it locks onto the solution's node branches
+        # (measured: a 1700 Hz Rq 0.66 substep converged after 94 iterations, quadratically in the last 6)
+        max_iter = FB_MAX_NEWTON if max_iter is None else max_iter
         # start from the given fill fractions, else from the last converged solve (only a first guess)
         if theta is None:
             theta = self.theta_last if self.theta_last is not None and self.theta_last.shape[0] == n else np.ones(n)
@@ -724,8 +718,10 @@ class _Solver:
                 self.n_factor += 1
                 dp, dth, dh0 = d[:n] * ps, d[n:2 * n], d[-1] * hs
             else:
-                dp, dth, dh0 = self._fb_step(p, F, resid, da, db, gap, st, bool(krylov))
+                dp, dth, dh0 = self._fb_step(p, F, resid, da, db, gap, st, krylov)
                 rs = self.row_scale
+            # the cap applies to the fill fractions too (measured: capping only dp, or clipping theta,
+            # or bounding its step by 1 take 14-66 % more Newton iterations)
             mx = max(np.abs(dp).max() / ps, np.abs(dth).max())
             lam = 1.0 if mx < cap else cap / mx
             m0 = np.linalg.norm(resid * rs)
@@ -755,63 +751,87 @@ class _Solver:
         raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO) did not converge in {max_iter} "
                                f"iterations; load error {abs(resid[-1]):.2e}")
 
-    def _fb_dense(self, ap, ah, tsub, tdiag, da, db, st, rhs):
-        """J_t by the dense bordered Jacobian, its columns scaled by db' and the theta bands added."""
-        grid, n = self.grid, self.grid.n
-        J = np.empty((n + 1, n + 1))
-        rs = kern.bordered_jacobian(ap, ah, grid.kern, grid.dx / st.w, self.p_scale, self.h_scale, J)
-        J[:, :n] *= db
-        idx = np.arange(n)
-        J[idx, idx] += rs[:n] * tdiag * da
-        J[idx[1:], idx[:-1]] += rs[1:n] * tsub[1:] * da[:-1]
-        self.row_scale = rs
-        self.n_factor += 1
-        return sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
-
-    def _fb_krylov(self, ap, ah, tsub, tdiag, da, db, st, rhs):
-        """J_t by right-preconditioned GMRES (matrix-free, deflection by FFT); preconditioner: its
-        band |i - j| <= KRYLOV_BAND with the h0 column and load row eliminated exactly."""
+    def _fb_krylov(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs):
+        """The system of _fb_step by right-preconditioned GMRES (matrix-free: deflection by FFT).
+        Preconditioner: the band |i - j| <= KRYLOV_BAND of the n x n block (t unknowns, Reynolds rows),
+        with the bordering (theta columns and phi rows of the gap-branch nodes, the h0 column and the
+        load row) eliminated exactly by a small Schur complement. Returns (d, row scales) or None."""
         grid, n, dx = self.grid, self.grid.n, self.grid.dx
         ps, hs, q = self.p_scale, self.h_scale, KRYLOV_BAND
+        hc = FB_GAP_SCALE * CONTACT_FILM_M
+        k = G.shape[0]
+        m = n + k + 1
         ab = np.zeros((3 * q + 1, n))
         col = np.empty(n)
-        rs = np.empty(n + 1)
-        kern.banded_jacobian(ap, ah, grid.kern, q, ps, hs, ab, col, rs)
-        rs[n] = st.w / (dx * ps)
-        ab *= db[None, :]                      # band storage: column j of ab is column j of J
-        ab[2 * q] += rs[:n] * tdiag * da
-        ab[2 * q + 1, :-1] += rs[1:n] * tsub[1:] * da[:-1]
+        rsb = np.empty(n + 1)
+        kern.banded_jacobian(ap, ah, grid.kern, q, ps, hs, ab, col, rsb)
+        ab *= b1[None, :]                                   # column j of the band storage is column j
+        ab[2 * q] += rsb[:n] * tdiag * a1
+        ab[2 * q + 1, :-1] += rsb[1:n] * tsub[1:] * a1[:-1]
+        rs = np.empty(m)
+        rs[:n] = rsb[:n]
+        Kg = grid.dense[G] if k else np.zeros((0, n))        # k rows of K (k is a few)
+        for r in range(k):
+            g = G[r]
+            rs[n + r] = 1.0 / max(abs(da[g]) / hc * ps * np.abs(Kg[r] * b1).max(), abs(db[g]),
+                                  abs(da[g]) * hs / hc, 1e-300)
+        rs[-1] = st.w / (dx * ps)
+        # bordering in the scaled system: C (n x (k+1)) columns, D ((k+1) x n) rows, E corner
+        C = np.zeros((n, k + 1))
+        for r in range(k):
+            g = G[r]
+            C[g, r] = rs[g] * tdiag[g]
+            if g + 1 < n:
+                C[g + 1, r] = rs[g + 1] * tsub[g + 1]
+        C[:, k] = col
+        D = np.zeros((k + 1, n))
+        E = np.zeros((k + 1, k + 1))
+        for r in range(k):
+            g = G[r]
+            D[r] = rs[n + r] * da[g] / hc * ps * Kg[r] * b1
+            E[r, r] = -rs[n + r] * db[g]
+            E[r, k] = rs[n + r] * da[g] * hs / hc
+        D[k] = rs[-1] * dx / st.w * ps * b1
         lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
         if info != 0:
             return None
-        g, _ = lapack.dgbtrs(lu, q, q, col, piv)
-        load = db                              # the scaled load row in the t unknowns
-        lg = load @ g
-        if lg == 0.0 or not np.isfinite(lg):
+        Y = np.empty((n, k + 1))
+        for c in range(k + 1):
+            Y[:, c], _ = lapack.dgbtrs(lu, q, q, C[:, c], piv)
+        S = E - D @ Y
+        try:
+            Slu = sla.lu_factor(S, check_finite=False)
+        except (ValueError, np.linalg.LinAlgError):
             return None
-        self.row_scale = rs
+        if not np.all(np.isfinite(Slu[0])):
+            return None
         self.n_factor += 1
 
         def psolve(r):
-            y, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
-            z = (load @ y - r[n]) / lg
-            return np.concatenate([y - g * z, [z]])
+            y1, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
+            s = sla.lu_solve(Slu, r[n:] - D @ y1, check_finite=False)
+            return np.concatenate([y1 - Y @ s, s])
 
         def mv(v):
-            dp = ps * db * v[:n]
-            dt = da * v[:n]
-            dh = grid.deflect(dp) + v[n] * hs
-            y = np.empty(n + 1)
-            y[:n] = (kern.band_apply(ap, dp) + kern.band_apply(ah, dh) + tdiag * dt
-                     + np.concatenate([[0.0], tsub[1:] * dt[:-1]]))
-            y[n] = dx / st.w * dp.sum()
+            t, w, z = v[:n], v[n:n + k], v[-1]
+            dp = ps * b1 * t
+            dth = a1 * t
+            if k:
+                dth[G] = w
+            Kdp = grid.deflect(dp)
+            y = np.empty(m)
+            y[:n] = (kern.band_apply(ap, dp) + kern.band_apply(ah, Kdp + z * hs) + tdiag * dth
+                     + np.concatenate([[0.0], tsub[1:] * dth[:-1]]))
+            if k:
+                y[n:n + k] = da[G] / hc * (Kdp[G] + z * hs) - db[G] * w
+            y[-1] = dx / st.w * dp.sum()
             return y * rs
 
         rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
         d, its, ok = _gmres(mv, psolve, rhs * rs, rtol, KRYLOV_NEWTON_MAX, KRYLOV_RESTARTS)
         self.n_gmres += its
         self.n_fft += its
-        return d if ok else None
+        return (d, rs) if ok else None
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
               cav=None, krylov: bool | None = None):
@@ -981,6 +1001,7 @@ class EngagementResult:
     notes: tuple = ()
     elapsed_s: float = 0.0
     factorizations: int = 0
+    complementarity: str = "active_set"     # the cavitation/contact formulation used (EHLOptions)
 
     def to_lubrication(self, s_grid) -> PairLubrication:
         """cm, Fs, Fr resampled (linearly) onto the dynamics' engagement positions s_grid."""
@@ -994,34 +1015,41 @@ class EngagementResult:
 
 
 def _couette(F: _Fields, du, lb: _Lub, form: str):
-    h = np.where(F.contact, CONTACT_FILM_M, F.h)
+    h = np.maximum(np.where(F.contact, CONTACT_FILM_M, F.h), CONTACT_FILM_M)
     if form == "eyring":
         return lb.tau0 * np.arcsinh(F.eta * du / (lb.tau0 * h))
     return F.etas * du / h
 
 
 def _forces(p, F: _Fields, st: _Step, u1k: float, u2k: float, grid: Grid, lb: _Lub, face: float, form: str):
-    """(cm, Fs, Fr, F1, F2, friction power from the grid) for one solved step."""
+    """(cm, Fs, Fr, F1, F2, friction power from the grid) for one solved step.
+
+    Each node's shear is the film's (weight w) plus boundary friction mu_b p (weight 1 - w). Active
+    set: w = 0 at contact nodes (h <= h_c), 1 elsewhere. Fischer-Burmeister: w = the gap's openness
+    (smoothstep from 0 at h_c to 1 at 2 h_c), so that the forces are continuous where a node closes
+    to a contact (the switch from viscous to boundary shear at one node changed Fs by 50 % for a
+    1e-8 load change, measured on a rough window)."""
     area = grid.dx * face
-    film = ~F.contact               # every non-contact node, as Eq. 10c sums over the whole grid
-    cont = F.contact
-    h = np.where(cont, CONTACT_FILM_M, F.h)
+    w = (~F.contact).astype(float) if F.open is None else F.open
+    wb = 1.0 - w
+    h = np.maximum(np.where(F.contact, CONTACT_FILM_M, F.h), CONTACT_FILM_M)
     dpdx = np.gradient(p, grid.dx)
-    cm = area * np.sum((F.etas / h)[film])
+    cm = area * np.sum(w * F.etas / h)
     du_k = u2k - u1k
     du = st.u2 - st.u1
     tb_k = lb.mu_b * p * np.sign(du_k)
     tb = lb.mu_b * p * np.sign(du)
-    fs = area * (tb_k[cont].sum() + _couette(F, du_k, lb, form)[film].sum())
+    fs = area * np.sum(wb * tb_k + w * _couette(F, du_k, lb, form))
     roll = 0.5 * h * dpdx
-    fr = area * roll[film].sum()
-    tc = _couette(F, du, lb, form)[film].sum()
-    f1 = area * (tc - roll[film].sum() + tb[cont].sum())
-    f2 = area * (tc + roll[film].sum() + tb[cont].sum())
+    fr = area * np.sum(w * roll)
+    tcv = _couette(F, du, lb, form)
+    tc = np.sum(w * tcv)
+    f1 = area * (tc - np.sum(w * roll) + np.sum(wb * tb))
+    f2 = area * (tc + np.sum(w * roll) + np.sum(wb * tb))
     # power dissipated, summed node by node: tau at the surfaces times their velocities
-    tv1 = np.where(film, _couette(F, du, lb, form) - roll, 0.0)
-    tv2 = np.where(film, _couette(F, du, lb, form) + roll, 0.0)
-    power = area * np.sum(tv2 * st.u2 - tv1 * st.u1 + np.where(cont, tb * du, 0.0))
+    tv1 = w * (tcv - roll)
+    tv2 = w * (tcv + roll)
+    power = area * np.sum(tv2 * st.u2 - tv1 * st.u1 + wb * tb * du)
     return cm, fs, fr, f1, f2, power
 
 
@@ -1159,6 +1187,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             n = need
     grid = Grid(amax, n, ep)
     lb = _Lub.of(lub)
+    complementarity = options.complementarity
+    if complementarity == "auto":
+        complementarity = "fischer_burmeister" if is_rough else "active_set"
     t = _time_grid(kin, grid.dx, is_rough, options)
     nt = t.shape[0]
     dt = float(t[1] - t[0])
@@ -1194,7 +1225,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         # JFO (Fischer-Burmeister): backward Euler, which keeps the fill fraction >= 0 (a node's new
         # mass is a convex combination of its old mass and the inflow); BDF2 is not positivity
         # preserving and gave negative masses where a node closes to an asperity contact in a step
-        if m_prev2 is not None and BDF2 and options.complementarity != "fischer_burmeister":
+        if m_prev2 is not None and BDF2 and complementarity != "fischer_burmeister":
             idt, mh = 1.5 / dt, (4.0 * m_prev - m_prev2) / 3.0
         else:
             idt, mh = 1.0 / dt, m_prev
@@ -1262,8 +1293,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     snap_idx = np.unique(np.linspace(0, nt - 1, snapshots).round().astype(int)) if snapshots > 0 else np.zeros(0, int)
     snap_p, snap_h = [], []
     ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), ep))
-    solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()), options.linear_solver,
-                     options.complementarity)
+    solver = _Solver(grid, lb, ph_ref, amax * amax / float(REQ.max()), options.linear_solver, complementarity)
     p = None
     h0 = 0.0
     m_prev = m_prev2 = None
@@ -1283,6 +1313,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             p0, h00, _ = _initial_guess(grid, W[k], REQ[k], 0.5 * (U1[k] + U2[k]), lub)
             st = _Step(W[k], REQ[k], U1[k], U2[k], np.zeros(grid.n), 0.0, None)
             solver.lu = None
+            solver.theta_last = None         # a full film to start from
             p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)", MAX_NEWTON_START, MAX_NEWTON_START - 40)
             if profiles is not None:
                 p, h0, F = _ramp_roughness(solver, p, h0, F, W[k], REQ[k], U1[k], U2[k], rough, dt, where)
@@ -1298,7 +1329,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         cm, fs, fr, f1, f2, pw = _forces(p, F, st, U1k[k], U2k[k], grid, lb, face, options.friction_form)
         out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
         tot = p.sum()
-        out["ale"][k] = p[F.contact].sum() / tot if tot > 0 else 0.0
+        # asperity share of the load: contact nodes (active set) or the closed part 1 - openness (FB)
+        closed = F.contact if F.open is None else 1.0 - F.open
+        out["ale"][k] = np.sum(closed * p) / tot if tot > 0 else 0.0
         out["lbe"][k] = eload
         press = p > 0
         hmin[k] = F.h[press].min() if press.any() else np.nan
@@ -1326,7 +1359,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         snapshot_p_pa=np.array(snap_p) if snap_p else np.zeros((0, grid.n)),
         snapshot_h_m=np.array(snap_h) if snap_h else np.zeros((0, grid.n)),
         friction_power_w=out["power"], step_splits=splits, notes=tuple(notes), elapsed_s=time.perf_counter() - t_start,
-        factorizations=solver.n_factor)
+        factorizations=solver.n_factor, complementarity=complementarity)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -124,3 +124,62 @@ def band_apply(a, x):
         y[i] = v
     return y
 
+
+
+@nb.njit(cache=True)
+def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, dx_over_w, p_scale, h_scale, gap_scale, out):
+    """Row-scaled Jacobian of the Fischer-Burmeister Newton step (core.ehl._Solver._fb_step) in the
+    unknowns (t, dtheta of the gap-branch nodes G, dh0 / h_s), m = n + k + 1:
+      Reynolds rows: p_s (A_p + A_h K) D_b1 + A_theta D_a1 (t), A_theta columns of G, h_s A_h 1;
+      phi rows of G: (da / gap_scale) p_s K[G] D_b1, -db, da h_s / gap_scale;
+      load row: p_s dx / w b1.
+    Returns the row scales (1 / largest magnitude of each row)."""
+    n = kern.shape[0]
+    k = G.shape[0]
+    m = n + k + 1
+    rs = np.empty(m)
+    for i in range(m):
+        for j in range(m):
+            out[i, j] = 0.0
+    for i in range(n):
+        a0, a1_, a2 = ah[0, i], ah[1, i], ah[2, i]
+        for j in range(n):
+            v = a1_ * kern[abs(i - j)]
+            if i > 0:
+                v += a0 * kern[abs(i - 1 - j)]
+            if i < n - 1:
+                v += a2 * kern[abs(i + 1 - j)]
+            if j == i:
+                v += ap[1, i]
+            elif j == i - 1:
+                v += ap[0, i]
+            elif j == i + 1:
+                v += ap[2, i]
+            out[i, j] = p_scale * v * b1[j]
+        out[i, i] += tdiag[i] * a1[i]
+        if i > 0:
+            out[i, i - 1] += tsub[i] * a1[i - 1]
+        out[i, m - 1] = (a0 + a1_ + a2) * h_scale
+    for r in range(k):
+        g = G[r]
+        out[g, n + r] = tdiag[g]
+        if g + 1 < n:
+            out[g + 1, n + r] = tsub[g + 1]
+        c = da[g] / gap_scale * p_scale
+        for j in range(n):
+            out[n + r, j] = c * kern[abs(g - j)] * b1[j]
+        out[n + r, n + r] = -db[g]
+        out[n + r, m - 1] = da[g] * h_scale / gap_scale
+    for j in range(n):
+        out[m - 1, j] = dx_over_w * p_scale * b1[j]
+    for i in range(m):
+        big = 0.0
+        for j in range(m):
+            a = abs(out[i, j])
+            if a > big:
+                big = a
+        s = 1.0 / big if big > 0 else 1.0
+        rs[i] = s
+        for j in range(m):
+            out[i, j] *= s
+    return rs
