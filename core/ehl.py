@@ -471,7 +471,6 @@ class _Solver:
                  complementarity: str = "active_set"):
         self.grid, self.lb = grid, lb
         self.complementarity = complementarity
-        self.theta_last = None
         if linear_solver == "auto":
             linear_solver = "krylov" if grid.n > KRYLOV_NEWTON_MIN_N else "dense"
         self.krylov_newton = linear_solver == "krylov"
@@ -699,10 +698,8 @@ class _Solver:
         # semismooth Newton can wander for a while before it locks onto the solution's node branches
         # (measured: a 1700 Hz Rq 0.66 substep converged after 94 iterations, quadratically in the last 6)
         max_iter = FB_MAX_NEWTON if max_iter is None else max_iter
-        # start from the given fill fractions, else from the last converged solve (only a first guess)
-        if theta is None:
-            theta = self.theta_last if self.theta_last is not None and self.theta_last.shape[0] == n else np.ones(n)
-        theta = np.minimum(theta, 1.0)
+        # start from the fill fractions of the state p belongs to (None: a full film)
+        theta = np.ones(n) if theta is None else np.minimum(theta, 1.0)
         theta[0] = theta[-1] = 1.0
         cap = MAX_STEP * max(1.0, float(p.max()) / ps)
         F, resid, da, db, gap = self._fb_system(p, h0, theta, st)
@@ -746,7 +743,6 @@ class _Solver:
                 theta = np.minimum(theta, 1.0)
                 F = self._fb_system(p, h0, theta, st)[0]
                 F.contact = F.h <= CONTACT_FILM_M * (1.0 + 1e-6)
-                self.theta_last = theta
                 return p, h0, F, it + 1, mx, eload
         raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO) did not converge in {max_iter} "
                                f"iterations; load error {abs(resid[-1]):.2e}")
@@ -834,12 +830,12 @@ class _Solver:
         return (d, rs) if ok else None
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
-              cav=None, krylov: bool | None = None):
-        """Newton for one step; krylov chooses the linear solver (None: the solver's own choice).
-        Complementarity "fischer_burmeister": solve_fb (cav is not used; the fill fractions of the
-        last converged solve are the first guess)."""
-        if self.complementarity == "fischer_burmeister":
-            return self.solve_fb(p, h0, st, where, max_iter, krylov)
+              cav=None, krylov: bool | None = None, method: str | None = None, theta=None):
+        """Newton for one step; krylov chooses the linear solver (None: the solver's own choice),
+        method the complementarity (None: the solver's). "fischer_burmeister": solve_fb (cav is not
+        used; the fill fractions of the last converged solve are the first guess)."""
+        if (method or self.complementarity) == "fischer_burmeister":
+            return self.solve_fb(p, h0, st, where, max_iter, krylov, theta)
         krylov = self.krylov_newton if krylov is None else krylov
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
@@ -997,7 +993,8 @@ class EngagementResult:
     snapshot_p_pa: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     snapshot_h_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     friction_power_w: np.ndarray | None = None
-    step_splits: np.ndarray | None = None   # 2**k substeps were needed at that step (0: none)
+    step_splits: np.ndarray | None = None   # 2**k substeps were needed at that step (0: none;
+                                            # MAX_SPLIT + 1: solved by the active-set fallback)
     notes: tuple = ()
     elapsed_s: float = 0.0
     factorizations: int = 0
@@ -1147,7 +1144,7 @@ def _ramp_roughness(solver, p, h0, F, w, req, u1, u2, rough, dt, where):
             st = _Step(w, req, u1, u2, rough * nxt, 2**depth / dt, F.carry)
             try:
                 p1, h01, F1, its, res, eload = solver.solve(p, h0, st, where + f" (roughness ramp to {nxt:.3f})",
-                                                            cav=F.cav)
+                                                            cav=F.cav, theta=F.theta)
                 break
             except ConvergenceError:
                 solver.lu = None
@@ -1231,7 +1228,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             idt, mh = 1.0 / dt, m_prev
         return _Step(W[k], REQ[k], U1[k], U2[k], rough_at(X1[k], X2[k]), idt, mh)
 
-    def advance(k, p, h0, m_prev, cav, m_prev2=None):
+    def advance(k, p, h0, m_prev, cav, theta, m_prev2=None):
         """From the solved step k - 1 to step k; on failure the step is split (2, 4, ... substeps).
         Squeeze term: BDF2 when the two previous steps exist (m_prev2), backward Euler otherwise;
         BDF2 (3 m^n - 4 m^(n-1) + m^(n-2)) / (2 dt) is written as (m^n - m_hist) * 1.5 / dt."""
@@ -1244,7 +1241,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             for depth in range(MAX_SPLIT + 1):
                 nsub = 2**depth
                 try:
-                    pp, hh, mm, cc = p, h0, m_prev, cav
+                    pp, hh, mm, cc, tt = p, h0, m_prev, cav, theta
                     its_tot = 0
                     for j in range(1, nsub + 1):
                         a = j / nsub
@@ -1254,8 +1251,8 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                             rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
                             nsub / dt, mm)   # substeps: backward Euler
                         wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
-                        pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc, krylov=krylov)
-                        mm, cc = F.carry, F.cav
+                        pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc, krylov=krylov, theta=tt)
+                        mm, cc, tt = F.carry, F.cav, F.theta
                         its_tot += its
                     if nsub > 1 and POLISH_SPLITS:
                         # the substeps are a continuation path: solve the step's own (unsplit,
@@ -1265,7 +1262,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                         try:
                             st1 = full_step(k, m_prev, m_prev2)
                             pq, hq, Fq, itq, _, elq = solver.solve(pp, hh, st1, where + " (after split)", cav=cc,
-                                                                     krylov=krylov)
+                                                                     krylov=krylov, theta=tt)
                             pp, hh, F, st, eload = pq, hq, Fq, st1, elq
                             its_tot += itq
                             polished.append(k)
@@ -1277,9 +1274,20 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                 except ConvergenceError as exc:
                     err = exc
                     solver.lu = None
+        if complementarity == "fischer_burmeister":
+            # last resort: this one step by the active set (other cavitation/contact model; noted)
+            try:
+                st = full_step(k, m_prev, None)
+                pp, hh, F, its, res, eload = solver.solve(p, h0, st, where + " (active set fallback)",
+                                                          cav=np.asarray(p) <= 0.0, method="active_set")
+                fallback.append(k)
+                return pp, hh, F, st, its, eload, MAX_SPLIT + 1
+            except ConvergenceError:
+                solver.lu = None
         raise ConvergenceError(err.where, err.residual, err.detail + "; every split failed with both linear solvers")
 
     switched: list[int] = []     # steps solved by the other linear solver (advance)
+    fallback: list[int] = []     # Fischer-Burmeister steps that only the active set solved (advance)
     polished: list[int] = []     # split steps whose unsplit equations were then solved (advance)
     wmax = float(W.max())
     contact_on = W > NO_CONTACT_LOAD_FRACTION * wmax if wmax > 0 else np.zeros(nt, bool)
@@ -1289,7 +1297,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     pmax = np.zeros(nt)
     iters = np.zeros(nt, dtype=int)
     splits = np.zeros(nt, dtype=int)
-    cav = None
+    cav = theta = None
     snap_idx = np.unique(np.linspace(0, nt - 1, snapshots).round().astype(int)) if snapshots > 0 else np.zeros(0, int)
     snap_p, snap_h = [], []
     ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), ep))
@@ -1300,7 +1308,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     for k in range(nt):
         where = f"time step {k} (t = {t[k]:.6e} s)"
         if not contact_on[k]:
-            p, m_prev, cav, m_prev2 = None, None, None, None
+            p, m_prev, cav, theta, m_prev2 = None, None, None, None, None
             if k in snap_idx:
                 snap_p.append(np.zeros(grid.n))
                 snap_h.append(np.full(grid.n, np.nan))
@@ -1313,18 +1321,17 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             p0, h00, _ = _initial_guess(grid, W[k], REQ[k], 0.5 * (U1[k] + U2[k]), lub)
             st = _Step(W[k], REQ[k], U1[k], U2[k], np.zeros(grid.n), 0.0, None)
             solver.lu = None
-            solver.theta_last = None         # a full film to start from
             p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)", MAX_NEWTON_START, MAX_NEWTON_START - 40)
             if profiles is not None:
                 p, h0, F = _ramp_roughness(solver, p, h0, F, W[k], REQ[k], U1[k], U2[k], rough, dt, where)
         else:
-            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, m_prev2)
+            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, theta, m_prev2)
             splits[k] = depth
         # BDF2 history only across steps that solved their own BDF2 equations (not after the start or
         # a split step that kept its substeps' backward-Euler solution)
         regular = splits[k] == 0 or (polished and polished[-1] == k)
         m_prev2 = m_prev if (m_prev is not None and regular and k > 0 and contact_on[k - 1]) else None
-        m_prev, cav = F.carry, F.cav
+        m_prev, cav, theta = F.carry, F.cav, F.theta
         iters[k] = its
         cm, fs, fr, f1, f2, pw = _forces(p, F, st, U1k[k], U2k[k], grid, lb, face, options.friction_form)
         out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
@@ -1346,6 +1353,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     if n_split > len(polished):
         notes.append(f"{n_split - len(polished)} of {n_split} split time steps keep the substeps' backward-Euler "
                      "solution (their unsplit equations did not converge from it)")
+    if fallback:
+        notes.append(f"{len(fallback)} time steps (first: {fallback[0]}) failed with the Fischer-Burmeister "
+                     "complementarity and every split, and were solved with the active set")
     if switched:
         notes.append(f"{len(switched)} time steps (first: {switched[0]}) failed with every split of the "
                      f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")

@@ -425,6 +425,45 @@ def test_cool_oil_thickens_film_and_lowers_asperity_load(rough_runs):
     assert cool.asperity_load_fraction.mean() <= hot.asperity_load_fraction.mean()
 
 
+def fb_window(scale=1.0, **opts):
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.32), points=11)
+    kin = dataclasses.replace(kin, load_n=kin.load_n * scale)
+    return ehl.solve_engagement(kin, LUB90, Roughness.from_rq(0.3e-6), GEAR,
+                                EHLOptions(grid_points=256, max_dx_m=3e-6, **opts), snapshots=40)
+
+
+@pytest.fixture(scope="module")
+def fb_runs():
+    return {d: fb_window(1.0 + d) for d in (0.0, 1e-8, 1e-7)}
+
+
+def test_rough_contacts_close_to_the_contact_film_and_never_interpenetrate(fb_runs):
+    r = fb_runs[0.0]
+    assert r.complementarity == "fischer_burmeister"           # the default for rough surfaces
+    # asperity contacts happen in this window (up to 47 % of the load measured) ...
+    assert r.asperity_load_fraction.max() > 0.1
+    # ... and every node's gap stays at or above the contact film h_c: the contact rows hold
+    # h = h_c (to the Newton tolerance, measured h_min 5.07 nm), no node is held at p = 0 with
+    # closed surfaces. (The active set's reduced equation reached h = -0.19 um on this window.)
+    assert np.nanmin(r.h_min_m) >= ehl.CONTACT_FILM_M * (1 - 1e-6)
+    assert np.min(r.snapshot_h_m[np.isfinite(r.snapshot_h_m)]) >= ehl.CONTACT_FILM_M * (1 - 1e-6)
+    assert np.all(r.snapshot_p_pa >= 0) and np.max(r.load_balance_error) < 1e-6
+
+
+def test_rough_ehl_outputs_change_in_proportion_to_the_load(fb_runs):
+    # The Eq. 12 loop needs a continuous EHL map. Measured here: a 1e-8 relative load change moves
+    # Fs, cm, p_max by 1.15e-6, 1.10e-6, 1.0e-6 of their peaks (a gain of ~100) and 1e-7 by exactly
+    # 10x that. Asserted: gain below 1e4 and the ratio 10 within 20 % (a discrete switch of the
+    # contact solution, as the active set had on the reduced grid, gave 4-56 % jumps for 1e-9).
+    base, small_d, big_d = fb_runs[0.0], fb_runs[1e-8], fb_runs[1e-7]
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "p_max_pa"):
+        peak = np.max(np.abs(getattr(base, name)))
+        d1 = np.max(np.abs(getattr(small_d, name) - getattr(base, name))) / peak
+        d2 = np.max(np.abs(getattr(big_d, name) - getattr(base, name))) / peak
+        assert 0 < d1 < 1e4 * 1e-8, (name, d1)
+        assert 8.0 < d2 / d1 < 12.0, (name, d1, d2)
+
+
 def test_contact_nodes_carry_the_load_in_the_dry_limit():
     kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
     slow = dataclasses.replace(kin, u1_m_s=kin.u1_m_s * 1e-3, u2_m_s=kin.u2_m_s * 1e-3,
@@ -520,16 +559,12 @@ def test_krylov_and_dense_newton_give_the_same_engagement(rq_m, window):
     assert np.max(k.load_balance_error) < 1e-6
     # physical: no unloaded node where the surfaces interpenetrate (h < 0 with p = 0)
     assert not np.any((k.snapshot_p_pa <= 0) & (k.snapshot_h_m < 0)), "Krylov: unloaded interpenetration"
-    # Smooth: both stop at max |dp| < 1e-7 p_H with the cavitated set complementary to
+    # Smooth (active set): both stop at max |dp| < 1e-7 p_H with the cavitated set complementary to
     # TOL_CAV = 1e-4 p_H: measured 3e-5 relative, asserted 2e-3 at every step.
-    # Rough: the discrete problem is not unique at the contact film h_c = 5 nm: a node just below it
-    # shears at mu_b p (~1 GPa at 10 GPa asperity pressure), just above at the Eyring-limited
-    # viscous stress (~tau0 = 5 MPa), so the two paths can end with different contact nodes:
-    # measured per-step Fs differences up to 35 % (asperity load fraction 0.14 vs 0.81 % at one
-    # step) but window means within 1 % (Fs 0.9 %); asserted 3 % on the window means.
+    # Rough (Fischer-Burmeister, one semismooth system with a unique solution here): measured 1e-12
+    # relative at every step (N = 517), asserted 1e-6 (the Newton tolerance is 1e-7 p_H). With the
+    # active set the two paths ended with different contact nodes (Fs up to 35 % apart at one step).
+    assert k.complementarity == ("active_set" if rq_m == 0 else "fischer_burmeister")
     for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "rolling_friction_n", "p_max_pa", "h_min_m"):
         a, b = getattr(k, name), getattr(d, name)
-        if rq_m == 0:
-            assert np.max(np.abs(a - b)) <= 2e-3 * np.max(np.abs(b)), name
-        else:
-            assert abs(np.mean(a) - np.mean(b)) <= 3e-2 * abs(np.mean(b)), name
+        assert np.max(np.abs(a - b)) <= (2e-3 if rq_m == 0 else 1e-6) * np.max(np.abs(b)), name
