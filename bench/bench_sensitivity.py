@@ -3,12 +3,13 @@
     python -m bench sensitivity
 
 Rough engagements (Rq 0.3 um, 90 C, the reduced grid of tests/test_coupling.py: 128 nodes, dx <= 8 um,
-the time step rule dt = dx / max|u|) on the uncoupled dynamics' kinematics at 3000 and 1450 Hz, then
-the same with the tooth load scaled by 1 + d for d = 1e-9 ... 1e-5. Prints the largest change of Fs,
+the time step rule dt = dx / max|u|) on the uncoupled dynamics' kinematics at 3000 and 1450 Hz, with
+both complementarity formulations (ehl.complementarity: fischer_burmeister, the default for rough
+surfaces, and active_set), then the same with the tooth load scaled by 1 + d for d = 1e-9, 1e-7, 1e-5. Prints the largest change of Fs,
 cm and p_max over the steps (relative to their peak), its rms, the first step changed by more than
 1e-3 and how many steps were split differently. A smooth map changes in proportion to d.
 
-Measured (session 3, after 3e0950c, 62 s): 3000 Hz changes in proportion for d = 1e-9, 1e-8 (Fs
+Measured with the active set (session 3, after 3e0950c, 62 s): 3000 Hz changes in proportion for d = 1e-9, 1e-8 (Fs
 max 1.6e-7, 1.6e-6: a gain of 160), then jumps at d = 1e-7 (Fs 56 % of its peak at one step, from
 step 514 on); 1450 Hz jumps at d = 1e-8 already (Fs 4 %, p_max 9 % from step 257 on: a node held at
 p = 0 between interpenetrating asperities in one solution is loaded in the other). The map is
@@ -31,28 +32,31 @@ FIELDS = ("sliding_friction_n", "mesh_damping_ns_per_m", "p_max_pa")
 
 
 def main():
-    for f_hz in (3000.0, 1450.0):
-        cfg = load_config(None, dict(REDUCED, **{"operating.mesh_frequency_hz": f_hz}))
-        _, kin = dynamics_step(cfg, None)
+    for comp in ("fischer_burmeister", "active_set"):
+        for f_hz in (3000.0, 1450.0):
+            cfg = load_config(None, dict(REDUCED, **{"operating.mesh_frequency_hz": f_hz,
+                                                     "ehl.complementarity": comp}))
+            _, kin = dynamics_step(cfg, None)
 
-        def run(scale):
-            k2 = dataclasses.replace(kin, load_n=kin.load_n * scale)
-            return ehl.solve_engagement(k2, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl)
+            def run(scale):
+                k2 = dataclasses.replace(kin, load_n=kin.load_n * scale)
+                return ehl.solve_engagement(k2, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl)
 
-        base = run(1.0)
-        print(f"{f_hz:g} Hz, Rq 0.3 um, 90 C: {len(base.time_s)} EHL steps, N = {base.grid_points}, "
-              f"{int((base.step_splits > 0).sum())} split steps")
-        for d in (1e-9, 1e-8, 1e-7, 1e-6, 1e-5):
-            r = run(1.0 + d)
-            cols = []
-            for name in FIELDS:
-                x, y = getattr(base, name), getattr(r, name)
-                rel = np.abs(y - x) / np.abs(x).max()
-                first = int(np.argmax(rel > 1e-3)) if (rel > 1e-3).any() else None
-                cols.append(f"{name.split('_')[0]} max {rel.max():.1e} rms {np.sqrt(np.mean(rel**2)):.1e}"
-                            f" first>1e-3 {first if first is not None else '-'}")
-            print(f"  load x (1 + {d:.0e}): " + " | ".join(cols)
-                  + f" | splits differ at {int((r.step_splits != base.step_splits).sum())} steps", flush=True)
+            base = run(1.0)
+            print(f"{comp}: {f_hz:g} Hz, Rq 0.3 um, 90 C: {len(base.time_s)} EHL steps, N = {base.grid_points}, "
+                  f"{int((base.step_splits > 0).sum())} split steps, {base.elapsed_s:.1f} s, "
+                  f"h_min {np.nanmin(base.h_min_m):.2e} m", flush=True)
+            for d in (1e-9, 1e-7, 1e-5):
+                r = run(1.0 + d)
+                cols = []
+                for name in FIELDS:
+                    x, y = getattr(base, name), getattr(r, name)
+                    rel = np.abs(y - x) / np.abs(x).max()
+                    first = int(np.argmax(rel > 1e-3)) if (rel > 1e-3).any() else None
+                    cols.append(f"{name.split('_')[0]} max {rel.max():.1e} rms {np.sqrt(np.mean(rel**2)):.1e}"
+                                f" first>1e-3 {first if first is not None else '-'}")
+                print(f"  load x (1 + {d:.0e}): " + " | ".join(cols)
+                      + f" | splits differ at {int((r.step_splits != base.step_splits).sum())} steps", flush=True)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   discrete equation reduces to ur d(rho h)/dx + d(rho h)/dt = 0 and the pressure follows from the
   elastic coupling h(p). Discretisation: central second differences with arithmetic-mean face
   coefficients (Venner & Lubrecht; see _faces for why not the harmonic mean), first-order upwind wedge, BDF2 squeeze term at
-  fixed x (backward Euler at the first step of contact and in split steps). Cavitation: Reynolds / Swift-Stieber condition p >= 0 as a
+  fixed x (backward Euler at the first step of contact and in split steps). Cavitation (active set): Reynolds / Swift-Stieber condition p >= 0 as a
   complementarity problem (p >= 0, R <= 0, p R = 0); through a cavitated stretch the flow carries
   the mass that left the last full-film node (min with the local gap, never below rho h_c: a
   mass-conserving simplification in the spirit of JFO, core/ehl_kernels.carried_mass), so
@@ -43,6 +43,24 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   10x faster per smooth step at N = 1024. A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated), whose end then
   starts Newton on the step's own unsplit BDF2 equations (so a split does not change the step's result).
   Convergence: max |dp| < 1e-7 p_H and load error < 1e-7, else ConvergenceError (time step, residual).
+- Cavitation and asperity contact, ehl.complementarity (default "auto": "fischer_burmeister" for
+  rough surfaces, "active_set" for smooth ones; the active set is what the bullets above describe):
+  "fischer_burmeister" makes every node's fill fraction theta an unknown (mass rho theta max(h, h_c),
+  Jakobsson-Floberg-Olsson mass-conserving cavitation) and closes asperity contacts to the contact
+  film instead of Hu & Zhu's reduced equation: per node
+      phi(min(p / p_H, (h - h_c) / h_c), 1 - theta) = 0,  phi(a, b) = a + b - sqrt(a^2 + b^2),
+  i.e. full film (theta = 1), cavitated (p = 0, theta <= 1) or contact (h = h_c, p >= 0, the fluid
+  content from the node's own mass balance). A face passes pressure flow in proportion to the
+  smoothstep openness of its two nodes (0 at h_c, 1 from 2 h_c: OPEN_WIDTH), so a closed contact passes no
+  lubricant; backward-Euler squeeze (BDF2 is not positivity preserving: it produced negative
+  masses where a node closes within a step); film and boundary shear blended by the same openness
+  in the friction sums. One semismooth Newton system (Woloszynski et al. 2015 solve the JFO
+  complementarity the same way), the phi rows of pressure-branch nodes eliminated (n + k + 1
+  unknowns, k gap-branch nodes), dense LU or the same banded-preconditioned GMRES. Why: with the
+  active set the discrete rough problem had several solutions (nodes held at p = 0 between
+  interpenetrating surfaces, films down to -0.75 um), so the rough EHL map jumped and the Eq. 12
+  loop stalled; with this formulation a 1e-9..1e-6 load change moves the outputs in proportion and
+  the film never falls below h_c (tests/test_ehl.py, `python -m bench sensitivity`).
 - Start of contact: steady solution (speed continuation if needed), then the roughness faded in
   over ROUGH_RAMP pseudo-steps of the rule time step.
 - Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
@@ -107,6 +125,13 @@ KRYLOV_RESTARTS = 3
 DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
 DENSE_DEFLECTION_MAX_N = 256     # deflection by the dense Toeplitz product up to this N, by FFT above
+# Fischer-Burmeister: a face passes pressure flow in proportion to the openness of its nodes, 0 at
+# h_c, 1 from (1 + OPEN_WIDTH) h_c (smoothstep; measured: a band of 0.1 h_c made Newton split 36 of
+# 40 steps of a rough window and fail on another). The friction sums blend boundary and film shear
+# over a narrower band, FRICTION_BLEND_WIDTH h_c, close to the paper's split at h_c (measured: a
+# blend over h_c..2 h_c raised the 1700 Hz Rq 0.3 Fbx rms to 1783 N)
+OPEN_WIDTH = 1.0
+FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_FULL_SYSTEM = False           # Fischer-Burmeister: solve the 2N + 1 system (check of _fb_step)
@@ -252,12 +277,13 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray, theta: np.n
         F.m = rho * theta * hp
         F.carry = F.m
         F.cav = np.zeros(p.shape[0], dtype=bool)
-        # openness of the gap: 0 at the contact film, 1 from 2 h_c on (smoothstep); a face conducts
-        # pressure flow in proportion to the openness of both its nodes, so that a closed asperity
-        # contact does not pass lubricant through itself (the arithmetic face mean alone would)
-        t = np.clip((h - CONTACT_FILM_M) / CONTACT_FILM_M, 0.0, 1.0)
+        # openness of the gap: 0 at the contact film, 1 from (1 + OPEN_WIDTH) h_c on (smoothstep); a
+        # face conducts pressure flow in proportion to the openness of both its nodes, so that a closed
+        # asperity contact does not pass lubricant through itself (the arithmetic face mean alone would)
+        wo = OPEN_WIDTH * CONTACT_FILM_M
+        t = np.clip((h - CONTACT_FILM_M) / wo, 0.0, 1.0)
         F.open = t * t * (3.0 - 2.0 * t)
-        F.dopen = 6.0 * t * (1.0 - t) / CONTACT_FILM_M
+        F.dopen = 6.0 * t * (1.0 - t) / wo
     return F
 
 
@@ -1018,16 +1044,25 @@ def _couette(F: _Fields, du, lb: _Lub, form: str):
     return F.etas * du / h
 
 
+def _film_weight(F: _Fields) -> np.ndarray:
+    """Share of film (viscous) shear at each node: 0 at contact nodes, 1 elsewhere (active set), or
+    a smoothstep from 0 at h_c to 1 at (1 + FRICTION_BLEND_WIDTH) h_c (Fischer-Burmeister)."""
+    if F.open is None:
+        return (~F.contact).astype(float)
+    t = np.clip((F.h - CONTACT_FILM_M) / (FRICTION_BLEND_WIDTH * CONTACT_FILM_M), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
 def _forces(p, F: _Fields, st: _Step, u1k: float, u2k: float, grid: Grid, lb: _Lub, face: float, form: str):
     """(cm, Fs, Fr, F1, F2, friction power from the grid) for one solved step.
 
     Each node's shear is the film's (weight w) plus boundary friction mu_b p (weight 1 - w). Active
-    set: w = 0 at contact nodes (h <= h_c), 1 elsewhere. Fischer-Burmeister: w = the gap's openness
-    (smoothstep from 0 at h_c to 1 at 2 h_c), so that the forces are continuous where a node closes
+    set: w = 0 at contact nodes (h <= h_c), 1 elsewhere. Fischer-Burmeister: w = smoothstep from 0 at
+    h_c to 1 at (1 + FRICTION_BLEND_WIDTH) h_c (_film_weight), so that the forces are continuous where a node closes
     to a contact (the switch from viscous to boundary shear at one node changed Fs by 50 % for a
     1e-8 load change, measured on a rough window)."""
     area = grid.dx * face
-    w = (~F.contact).astype(float) if F.open is None else F.open
+    w = _film_weight(F)
     wb = 1.0 - w
     h = np.maximum(np.where(F.contact, CONTACT_FILM_M, F.h), CONTACT_FILM_M)
     dpdx = np.gradient(p, grid.dx)
@@ -1337,7 +1372,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
         tot = p.sum()
         # asperity share of the load: contact nodes (active set) or the closed part 1 - openness (FB)
-        closed = F.contact if F.open is None else 1.0 - F.open
+        closed = F.contact if F.open is None else 1.0 - _film_weight(F)
         out["ale"][k] = np.sum(closed * p) / tot if tot > 0 else 0.0
         out["lbe"][k] = eload
         press = p > 0

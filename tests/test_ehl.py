@@ -440,8 +440,8 @@ def fb_runs():
 def test_rough_contacts_close_to_the_contact_film_and_never_interpenetrate(fb_runs):
     r = fb_runs[0.0]
     assert r.complementarity == "fischer_burmeister"           # the default for rough surfaces
-    # asperity contacts happen in this window (up to 47 % of the load measured) ...
-    assert r.asperity_load_fraction.max() > 0.1
+    # asperity contacts happen in this window (up to 8.4 % of the load measured) ...
+    assert r.asperity_load_fraction.max() > 0.02
     # ... and every node's gap stays at or above the contact film h_c: the contact rows hold
     # h = h_c (to the Newton tolerance, measured h_min 5.07 nm), no node is held at p = 0 with
     # closed surfaces. (The active set's reduced equation reached h = -0.19 um on this window.)
@@ -452,7 +452,7 @@ def test_rough_contacts_close_to_the_contact_film_and_never_interpenetrate(fb_ru
 
 def test_rough_ehl_outputs_change_in_proportion_to_the_load(fb_runs):
     # The Eq. 12 loop needs a continuous EHL map. Measured here: a 1e-8 relative load change moves
-    # Fs, cm, p_max by 1.15e-6, 1.10e-6, 1.0e-6 of their peaks (a gain of ~100) and 1e-7 by exactly
+    # Fs, cm, p_max by 6.2e-6, 7.6e-7, 1.0e-6 of their peaks (gains of 76-620) and 1e-7 by exactly
     # 10x that. Asserted: gain below 1e4 and the ratio 10 within 20 % (a discrete switch of the
     # contact solution, as the active set had on the reduced grid, gave 4-56 % jumps for 1e-9).
     base, small_d, big_d = fb_runs[0.0], fb_runs[1e-8], fb_runs[1e-7]
