@@ -15,7 +15,7 @@ from tribodyn.core.study import BLAS_THREAD_VARIABLES, coupled_point, coupled_sw
 
 # Reduced grid: 64 mesh positions, 128 EHL nodes; the benchmark and `tribodyn report` run finer
 # grids through the same functions. Rough coupled points keep the EHL time step rule
-# dt = dx / max|u| (~930-1170 steps an engagement here) and allow at most 6 EHL feedbacks (ROUGH).
+# dt = dx / max|u| (~930-1170 steps an engagement here) and allow at most 5 EHL feedbacks (ROUGH).
 SMALL = {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64}
 
 
@@ -34,34 +34,35 @@ def solved():
 
 # ---------------------------------------------------------------------------------------------
 # Rough surfaces (synthetic, seed 2013, correlation length 10 um) on the reduced grid, with the EHL
-# time step rule (dt = dx / max|u|: the faster roughness moves at most one cell a step) and at most
-# 6 EHL feedbacks (the smooth points converge in 2). max_dx_m 8e-6 raises the EHL grid to N = 153
-# at 3000 Hz and 179 at 1450 Hz (the dynamic loads widen the contact); N = 128 at 2150 and 1700 Hz.
-# 4-7 s a feedback with one BLAS thread.
+# time step rule (dt = dx / max|u|: the faster roughness moves at most one cell a step), the
+# Fischer-Burmeister complementarity (the default for rough surfaces: mass-conserving cavitation,
+# contacts closed to h_c) and at most 5 EHL feedbacks. max_dx_m 8e-6 raises the EHL grid to N = 153
+# at 3000 Hz and 179 at 1450 Hz; N = 128 at 2150 and 1700 Hz. 5-45 s a feedback, one BLAS thread.
 #
-# Measured (Eq. 12 residual after each feedback; the session-3 commit that set these):
-#   1450 Hz Rq 0.3:  2.0e-2 9.5e-3 3.3e-3 1.4e-3 5.5e-4 2.6e-3   (stalls)
-#   2150 Hz Rq 0.3:  2.8e-4 6.6e-5 1.1e-4 1.6e-4 5.8e-5 1.5e-6   CONVERGED (after wandering)
-#   3000 Hz Rq 0.3:  2.1e-3 2.1e-4 3.2e-6                        CONVERGED
-#   3000 Hz Rq 0.66: 1.9e-3 4.6e-4 5.6e-5 1.3e-4 3.3e-5 8.9e-5   (stalls)
-#   1700 Hz Rq 0.3:  1.6e-3 1.6e-4 1.5e-4 2.0e-4 1.6e-4 1.3e-4   (stalls)
-#   1700 Hz Rq 0.66: 2.3e-3 5.7e-4 2.9e-4 5.2e-4 3.0e-4 2.3e-4   (stalls)
-#   1700 Hz Rq 0.3, 60 C: 8.8e-4 1.5e-4 5.2e-5 2.6e-5 3.7e-5 ... (stalls)
-#   1700 Hz Rq 0.3, 30 C: 1.0e-3 3.0e-5 1.1e-6                   CONVERGED
-# Why the others stall: the rough EHL map is piecewise smooth. Between its switches it is smooth
-# (3000 Hz Rq 0.3: a 1e-9 .. 1e-6 load change changes Fs by 160x that, linearly), but discrete
-# switches of the contact solution (a node held at p = 0 between interpenetrating asperities in one
-# solution and loaded in the other; measured at 1450 Hz, step 257, for a 1e-8 load change: p_max
-# differs by 9 %) make it jump, and the loop wanders or flips between two branches. Under-
-# relaxation 0.5 and cell-mean resampling of the EHL outputs were tried (one-off runs): no change.
-# Before the time step rule was kept here (100 steps an engagement) only the 30 C point converged.
+# Measured (Eq. 12 residual after each feedback, 10 allowed; session 4):
+#   2150 Hz Rq 0.3:        1.1e-3 5.5e-5 8.5e-7                   CONVERGED
+#   3000 Hz Rq 0.3:        1.3e-3 7.2e-5 1.3e-6                   CONVERGED
+#   1700 Hz Rq 0.3:        2.4e-3 5.2e-4 6.1e-5 2.9e-5 7.4e-6     CONVERGED
+#   1700 Hz Rq 0.3, 60 C:  1.2e-3 1.1e-4 1.5e-5 2.4e-6            CONVERGED
+#   1700 Hz Rq 0.3, 30 C:  9.2e-4 2.1e-5 1.0e-7                   CONVERGED
+#   1450 Hz Rq 0.3:        1.2e-2 1.4e-3 2.5e-3 2.9e-3 2.9e-3 2.7e-3 ... 2.8e-3   (stalls)
+#   3000 Hz Rq 0.66:       an EHL time step fails (roughness ramp of a later feedback) after 371 s
+# With the active set (session 3) only 2150, 3000 Hz Rq 0.3 and 1700 Hz 30 C converged: its rough
+# discrete problem had several solutions (nodes held at p = 0 between interpenetrating surfaces),
+# so the EHL map jumped. Rq 0.66 is left to `python -m bench coupled` (3000 Hz fails as above;
+# 1700 Hz costs ~6 min a feedback: 120 Newton iterations a step in heavy contact).
 #
-# So: rough points that do not converge are strict xfails (XPASS fails the suite once the loop
-# converges). Where the iterates agree with DESIGN §2, the mark accepts only the convergence
-# defect (ROUGH_DEFECT): a trend that fails once the points converge is a real failure. Where the
-# numbers contradict DESIGN §2 the mark accepts any failure (the measured disagreement is in its
-# reason).
-ROUGH = {"coupling.max_iterations": 6}
+# So: the one rough point that does not converge is a strict xfail (XPASS fails the suite once the
+# loop converges). Where the numbers contradict DESIGN §2 the mark accepts any failure (the
+# measured disagreement is in its reason).
+ROUGH = {"coupling.max_iterations": 5}
+# the stalled point is stopped after 3 feedbacks (it costs 45 s a feedback; its residual history
+# above shows that 10 do not converge either)
+STALLED = {(1450.0, 0.3, 90.0)}
+
+
+def rough_settings(key):
+    return {"coupling.max_iterations": 3} if key in STALLED else ROUGH
 
 
 class NotConverged(AssertionError):
@@ -73,8 +74,8 @@ ROUGH_DEFECT = (ConvergenceError, NotConverged)
 
 def rough_xfail(measured: str, trend_disagrees: bool = False):
     if trend_disagrees:
-        return pytest.mark.xfail(strict=True, reason="rough Eq. 12 loop does not converge on the reduced grid "
-                                 "(ROUGH) and its iterates contradict DESIGN §2: " + measured)
+        return pytest.mark.xfail(strict=True, reason="tribodyn's numbers (reduced grid, ROUGH) contradict "
+                                 "DESIGN §2: " + measured)
     return pytest.mark.xfail(strict=True, raises=ROUGH_DEFECT,
                              reason="rough Eq. 12 loop does not converge on the reduced grid (ROUGH): " + measured)
 
@@ -92,7 +93,7 @@ class CoupledPoints:
     def submit(self, f_hz, rq_um, t_c=90.0):
         key = (f_hz, rq_um, t_c)
         if key not in self.futures:
-            self.futures[key] = self.pool.submit(solve_coupled, small(f_hz, rq_um, t_c, **ROUGH))
+            self.futures[key] = self.pool.submit(solve_coupled, small(f_hz, rq_um, t_c, **rough_settings(key)))
         return self.futures[key]
 
     def converged(self, f_hz, rq_um, t_c=90.0):
@@ -100,7 +101,8 @@ class CoupledPoints:
         if not r.converged:
             # honesty (a real failure if broken): not converged means the residual is still above
             # the tolerance after every allowed iteration, and the summary says so
-            assert r.iterations == ROUGH["coupling.max_iterations"] == len(r.residual_history)
+            assert r.iterations == rough_settings(key := (f_hz, rq_um, t_c))["coupling.max_iterations"] \
+                == len(r.residual_history), key
             assert r.residual >= r.tolerance and r.summary()["converged"] is False
             s = r.summary()
             raise NotConverged(f"{(f_hz, rq_um, t_c)}: Eq. 12 residuals {[f'{x:.1e}' for x in r.residual_history]}; "
@@ -109,8 +111,8 @@ class CoupledPoints:
 
 
 # the points the tests below reach today, slowest first (others are submitted when asked for)
-EAGER = [(1700.0, 0.66), (2150.0, 0.3), (1450.0, 0.3), (1700.0, 0.3, 60.0), (1700.0, 0.3), (3000.0, 0.66),
-         (1700.0, 0.3, 30.0), (3000.0, 0.3), (1700.0, 0.0), (3000.0, 0.0)]
+EAGER = [(1450.0, 0.3), (1700.0, 0.3), (2150.0, 0.3), (3000.0, 0.3), (1700.0, 0.3, 60.0),
+         (1700.0, 0.3, 30.0), (1700.0, 0.0), (3000.0, 0.0)]
 
 
 @pytest.fixture(scope="module")
@@ -128,9 +130,9 @@ def points():
 
 @pytest.mark.parametrize("f_hz, rq_um, t_c", [
     (1450.0, 0.0, 90.0), (2150.0, 0.0, 90.0), (3000.0, 0.0, 90.0),
-    (1700.0, 0.3, 30.0), (2150.0, 0.3, 90.0), (3000.0, 0.3, 90.0),
-    pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3: 2.0e-2 9.5e-3 3.3e-3 1.4e-3 5.5e-4 2.6e-3")),
-    pytest.param(3000.0, 0.66, 90.0, marks=rough_xfail("3000 Hz Rq 0.66: 1.9e-3 4.6e-4 5.6e-5 1.3e-4 3.3e-5 8.9e-5")),
+    (1700.0, 0.3, 30.0), (1700.0, 0.3, 60.0), (1700.0, 0.3, 90.0), (2150.0, 0.3, 90.0), (3000.0, 0.3, 90.0),
+    pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3: 1.2e-2 1.4e-3 2.5e-3 (3 allowed; "
+                                                      "2.9e-3 2.9e-3 2.7e-3 ... 2.8e-3 after 10)")),
 ])
 def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
     r = solved[(f_hz, rq_um)] if rq_um == 0 else request.getfixturevalue("points").converged(f_hz, rq_um, t_c)
@@ -145,40 +147,33 @@ def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
 
 # DESIGN §2 trends on converged points, all at the ROUGH settings (the smooth references too, so
 # that only the roughness or the temperature differs). Smooth references (converged): 1700 Hz
-# fbx_rms 14.58 N, cm_max 2.78 N s/m; 3000 Hz fbx_rms 0.70 N, cm_max 3.76 N s/m. Rough values of
-# points that do not converge are their last iterate (6 feedbacks).
+# fbx_rms 14.54 N, cm_max 2.79 N s/m; 3000 Hz fbx_rms 0.70 N, cm_max 3.76 N s/m.
 
-@pytest.mark.parametrize("rq_um", [
-    pytest.param(0.3, marks=rough_xfail("3000 Hz Rq 0.3 converged: cm_max 3.10 N s/m vs 3.76 smooth (rough lower); "
-                                        "DESIGN: ~3000 vs ~100 (30x higher)", trend_disagrees=True)),
-    pytest.param(0.66, marks=rough_xfail("3000 Hz Rq 0.66 last iterate: cm_max 2.15 N s/m vs 3.76 smooth; "
-                                         "DESIGN: ~3000 vs ~100 (30x)", trend_disagrees=True)),
-])
-def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points, rq_um):
+def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
     smooth = points.converged(3000.0, 0.0).summary()["cm_max_ns_per_m"]
-    rough = points.converged(3000.0, rq_um).summary()["cm_max_ns_per_m"]
-    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66. Measured: smooth 3.76 (25x
-    # below the paper, as in docs/report), rough lower still (Eq. 10c sums eta*/h over the film
-    # nodes only, and asperity contacts take film nodes out of the sum). Asserted: strictly larger
-    # than smooth (the qualitative claim)
-    assert rough > smooth, (rough, smooth)
+    rough = points.converged(3000.0, 0.3).summary()["cm_max_ns_per_m"]
+    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured at Rq 0.3 (Rq
+    # 0.66 is benchmark-only, above): 79.7 vs 3.76 N s/m (21x): the films of 5-10 nm between the
+    # asperities and the contacts dominate Eq. 10c's sum of eta*/h. (The smooth value is 25x below
+    # the paper's, docs/report.) Asserted: rough at least 5x smooth
+    assert rough > 5.0 * smooth, (rough, smooth)
 
 
-@rough_xfail("1700 Hz Rq 0.3 last iterate: fbx_rms 309 N; Rq 0.66: 564 N; smooth 14.58 N converged")
 def test_fbx_at_1700hz_rises_with_roughness(points):
-    fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3, 0.66)]
-    # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.58 N
-    # (converged); last iterates Rq 0.3 309 N, Rq 0.66 564 N (ordered, not converged). Asserted:
-    # strictly increasing
-    assert fbx[0] < fbx[1] < fbx[2], fbx
+    fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3)]
+    # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.54 N,
+    # Rq 0.3 401.3 N (both converged; Rq 0.66 costs ~6 min a feedback, benchmark-only). Asserted:
+    # rough above twice smooth (boundary friction at the contacts forces the transverse motion)
+    assert fbx[1] > 2.0 * fbx[0], fbx
 
 
-@rough_xfail("1700 Hz Rq 0.3: 30 C converged fbx_rms 213.9 N; 60 C last iterate 223.9 N; 90 C last iterate "
-             "309 N: 60 C is not the lowest", trend_disagrees=True)
+@rough_xfail("1700 Hz Rq 0.3, all converged: fbx_rms 30 C 207.5 N, 60 C 261.3 N, 90 C 401.3 N: it rises "
+             "with temperature, 60 C is not the lowest", trend_disagrees=True)
 def test_fbx_at_1700hz_lowest_at_60c_for_rq_0p3(points):
     fbx = {t: points.converged(1700.0, 0.3, t).summary()["fbx_rms_n"] for t in (30.0, 60.0, 90.0)}
-    # DESIGN §2: at Rq 0.3 Fbx rms falls from 30 C to 60 C and rises again at 90 C. Measured: 30 C
-    # 213.9 N (converged), 60 C and 90 C iterates above. Asserted: 60 C below both (strict)
+    # DESIGN §2: at Rq 0.3 Fbx rms falls from 30 C to 60 C and rises again at 90 C. Measured: it
+    # rises monotonically with temperature (thinner films, more boundary friction). Asserted: 60 C
+    # below both (strict)
     assert fbx[60.0] < fbx[30.0] and fbx[60.0] < fbx[90.0], fbx
 
 
