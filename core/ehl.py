@@ -134,7 +134,6 @@ OPEN_WIDTH = 1.0
 FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
-FB_FULL_SYSTEM = False           # Fischer-Burmeister: solve the 2N + 1 system (check of _fb_step)
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
 
@@ -622,7 +621,9 @@ class _Solver:
         return F, resid, da, db, gap
 
     def _fb_jacobian(self, p, F, da, db, gap, st: _Step):
-        """Dense Jacobian of _fb_system's rows in the unknowns (dp / p_H, dtheta, dh0 / h_s)."""
+        """Dense Jacobian of _fb_system's rows in the unknowns (dp / p_H, dtheta, dh0 / h_s): the full
+        2 N + 1 system that _fb_step solves with the local phi rows eliminated (the tests check that
+        both give the same Newton step, and this against finite differences)."""
         grid, n, dx = self.grid, self.grid.n, self.grid.dx
         ps, hs = self.p_scale, self.h_scale
         K = grid.dense
@@ -732,17 +733,8 @@ class _Solver:
         mx = math.inf
         self.last_step = 1.0
         for it in range(max_iter):
-            if FB_FULL_SYSTEM:
-                J = self._fb_jacobian(p, F, da, db, gap, st)
-                rs = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
-                J *= rs[:, None]
-                d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), -resid * rs,
-                                 check_finite=False)
-                self.n_factor += 1
-                dp, dth, dh0 = d[:n] * ps, d[n:2 * n], d[-1] * hs
-            else:
-                dp, dth, dh0 = self._fb_step(p, F, resid, da, db, gap, st, krylov)
-                rs = self.row_scale
+            dp, dth, dh0 = self._fb_step(p, F, resid, da, db, gap, st, krylov)
+            rs = self.row_scale
             # the cap applies to the fill fractions too (measured: capping only dp, or clipping theta,
             # or bounding its step by 1 take 14-66 % more Newton iterations)
             mx = max(np.abs(dp).max() / ps, np.abs(dth).max())

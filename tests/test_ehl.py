@@ -464,6 +464,52 @@ def test_rough_ehl_outputs_change_in_proportion_to_the_load(fb_runs):
         assert 8.0 < d2 / d1 < 12.0, (name, d1, d2)
 
 
+def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
+    # a state from inside a rough engagement (step 20 of the window, with asperity contacts)
+    seen = {}
+    orig = ehl._Solver.solve_fb
+
+    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None):
+        if where.startswith("time step 20 ") and "n" not in seen:
+            seen.update(solver=self, p=p.copy(), h0=h0, theta=theta.copy(), st=st, n=p.shape[0])
+        return orig(self, p, h0, st, where, max_iter, krylov, theta)
+    monkeypatch.setattr(ehl._Solver, "solve_fb", spy)
+    fb_window()
+    S, st, n = seen["solver"], seen["st"], seen["n"]
+    # the step's first Newton iterate: the previous solution under the moved roughness (asperities
+    # interpenetrate, so gap-branch nodes take part), the fill fractions perturbed off 1
+    rng = np.random.default_rng(1)
+    p = seen["p"]
+    th = np.minimum(seen["theta"], 1.0) - 0.05 * rng.random(n)
+    th[0] = th[-1] = 1.0
+    F, r0, da, db, gap = S._fb_system(p, seen["h0"], th, st)
+    J = S._fb_jacobian(p, F, da, db, gap, st)
+    # the Jacobian against forward differences (step 1e-7 of each unknown's scale):
+    # measured 4e-5 relative per row at worst (difference noise), asserted 1e-3
+    scales = np.concatenate([np.full(n, S.p_scale), np.ones(n), [S.h_scale]])
+    x0 = np.concatenate([p, th, [seen["h0"]]])
+    cols = rng.choice(2 * n + 1, 40, replace=False)
+    for j in cols:
+        x = x0.copy()
+        x[j] += 1e-7 * scales[j]
+        fd = (S._fb_system(x[:n], x[-1], x[n:2 * n], st)[1] - r0) / 1e-7
+        assert np.max(np.abs(fd - J[:, j])) <= 1e-3 * max(np.max(np.abs(fd)), 1e-12), j
+    # the reduced step (phi rows of pressure-branch nodes eliminated) equals the full system's:
+    # measured 4e-14, asserted 1e-9
+    rs = 1.0 / np.abs(J).max(axis=1)
+    d = np.linalg.solve(J * rs[:, None], -r0 * rs)
+    dp, dth, dh0 = S._fb_step(p, F, r0, da, db, gap, st, False)
+    assert gap[1:-1].any()                           # gap-branch nodes are part of the check
+    assert np.max(np.abs(dp - d[:n] * S.p_scale)) <= 1e-9 * np.max(np.abs(dp))
+    assert np.max(np.abs(dth - d[n:2 * n])) <= 1e-9 * np.max(np.abs(dth))
+    assert abs(dh0 - d[-1] * S.h_scale) <= 1e-9 * abs(dh0)
+    # and the Krylov solve of the same step agrees (GMRES to 1e-7 of the scaled residual; measured
+    # 4e-5 relative in dp, asserted 1e-3)
+    S.last_step = 1e-6
+    dpk, dthk, dh0k = S._fb_step(p, F, r0, da, db, gap, st, True)
+    assert np.max(np.abs(dpk - dp)) <= 1e-3 * np.max(np.abs(dp))
+
+
 def test_contact_nodes_carry_the_load_in_the_dry_limit():
     kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
     slow = dataclasses.replace(kin, u1_m_s=kin.u1_m_s * 1e-3, u2_m_s=kin.u2_m_s * 1e-3,
