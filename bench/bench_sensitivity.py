@@ -9,6 +9,12 @@ surfaces, and active_set), then the same with the tooth load scaled by 1 + d for
 cm and p_max over the steps (relative to their peak), its rms, the first step changed by more than
 1e-3 and how many steps were split differently. A smooth map changes in proportion to d.
 
+Measured (session 4, 358 s): Fischer-Burmeister changes in proportion over the whole range at both
+frequencies (3000 Hz: Fs max 6.9e-7, 6.9e-5, 6.7e-3 of its peak for d = 1e-9, 1e-7, 1e-5, a gain of
+690; 1450 Hz: 2.5e-6, 2.5e-4, 2.7e-2, gain 2500; h_min 5.0 nm = h_c), although the splits differ at
+6-62 steps: a split step ends on its own equations. The active set jumps at d = 1e-7 (3000 Hz: Fs
+56 % from step 514; 1450 Hz: Fs 7.7 %, p_max 11 % from step 257; h_min -0.75 and -0.58 um).
+
 Measured with the active set (session 3, after 3e0950c, 62 s): 3000 Hz changes in proportion for d = 1e-9, 1e-8 (Fs
 max 1.6e-7, 1.6e-6: a gain of 160), then jumps at d = 1e-7 (Fs 56 % of its peak at one step, from
 step 514 on); 1450 Hz jumps at d = 1e-8 already (Fs 4 %, p_max 9 % from step 257 on: a node held at
