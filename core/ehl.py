@@ -234,18 +234,18 @@ class _Fields:
     __slots__ = ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m", "carry", "cav", "theta", "open", "dopen")
 
 
-def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray, theta: np.ndarray | None = None) -> _Fields:
+def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray | None, theta: np.ndarray | None = None) -> _Fields:
     """Film, lubricant properties, flow coefficient and their derivatives for pressure p; cav is the
     cavitated set used for the mass carried through cavitation (active set), or theta the fill
     fraction of every node (complementarity "fischer_burmeister": mass rho theta h)."""
     F = _Fields()
     x = grid.x
     h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
-    # lubricant properties at p >= 0 (a Fischer-Burmeister iterate may be slightly negative)
+    # lubricant properties at p >= 0 (lb clips); a Fischer-Burmeister iterate may be slightly negative,
+    # where they do not depend on p
+    rho, drho = lb.rho(p)
+    eta, dlneta = lb.eta(p)
     neg = p < 0.0
-    pc = np.maximum(p, 0.0)
-    rho, drho = lb.rho(pc)
-    eta, dlneta = lb.eta(pc)
     if neg.any():
         drho = np.where(neg, 0.0, drho)
         dlneta = np.where(neg, 0.0, dlneta)
@@ -370,6 +370,13 @@ def _theta_bands(F: _Fields, st: _Step, dx: float):
     sub[1:-1] = up * F.rho[:-2] * hm[:-2]
     diag[1:-1] = -c * F.rho[1:-1] * hm[1:-1]
     return sub, diag
+
+
+def _theta_apply(tsub, tdiag, dth):
+    """The fill-fraction part of the Reynolds rows' product: A_theta dtheta (see _theta_bands)."""
+    y = tdiag * dth
+    y[1:] += tsub[1:] * dth[:-1]
+    return y
 
 
 def _fischer_burmeister(p, theta, p_scale):
@@ -605,9 +612,8 @@ class _Solver:
 
     def _fb_system(self, p, h0, theta, st: _Step):
         """Fields and rows of the Fischer-Burmeister system (see solve_fb) at (p, h0, theta)."""
-        grid, n, dx = self.grid, self.grid.n, self.grid.dx
-        ps, hs = self.p_scale, self.h_scale
-        F = _fields(p, h0, st, grid, self.lb, np.zeros(n, dtype=bool), theta)
+        grid, dx, ps = self.grid, self.grid.dx, self.p_scale
+        F = _fields(p, h0, st, grid, self.lb, None, theta)
         self.n_fft += 1
         R = _residual(p, F, st, dx)
         R[0], R[-1] = p[0], p[-1]
@@ -634,17 +640,11 @@ class _Solver:
         tsub, tdiag = _theta_bands(F, st, dx)
         m = 2 * n + 1
         J = np.zeros((m, m))
-        Jr = J[:n, :n]
-        np.multiply(ah[1][:, None], K, out=Jr)
-        Jr[1:, :] += ah[0][1:, None] * K[:-1, :]
-        Jr[:-1, :] += ah[2][:-1, None] * K[1:, :]
-        Jr[idx, idx] += ap[1]
-        Jr[idx[1:], idx[:-1]] += ap[0][1:]
-        Jr[idx[:-1], idx[1:]] += ap[2][:-1]
-        Jr *= ps
+        J0 = _jacobian(ap, ah, grid, st.w, ps, hs)        # Reynolds rows (dp, dh0) and the load row
+        J[:n, :n], J[:n, m - 1] = J0[:n, :n], J0[:n, n]
+        J[m - 1, :n] = J0[n, :n]
         J[idx, n + idx] = tdiag
         J[idx[1:], n + idx[:-1]] = tsub[1:]
-        J[:n, m - 1] = (ah[0] + ah[1] + ah[2]) * hs
         # phi rows: d phi = da d(min(p / p_H, (h - h_c) / h_c)) - db dtheta
         g = gap & ~ends
         pr = ~gap & ~ends
@@ -653,7 +653,6 @@ class _Solver:
         J[n + idx[g], m - 1] = da[g] * hs / (FB_GAP_SCALE * CONTACT_FILM_M)
         J[n + idx, n + idx] = -db
         J[n, n] = J[2 * n - 1, 2 * n - 1] = 1.0
-        J[m - 1, :n] = dx / st.w * ps
         return J
 
     def _fb_step(self, p, F, resid, da, db, gap, st: _Step, krylov: bool):
@@ -682,8 +681,7 @@ class _Solver:
         dp_part = ps * a_part
         Kdp = grid.deflect(dp_part)
         self.n_fft += 1
-        jp = (kern.band_apply(ap, dp_part) + kern.band_apply(ah, Kdp) + tdiag * t_part
-              + np.concatenate([[0.0], tsub[1:] * t_part[:-1]]))
+        jp = kern.band_apply(ap, dp_part) + kern.band_apply(ah, Kdp) + _theta_apply(tsub, tdiag, t_part)
         m = n + k + 1
         rhs = np.empty(m)
         rhs[:n] = -R - jp
@@ -834,8 +832,7 @@ class _Solver:
                 dth[G] = w
             Kdp = grid.deflect(dp)
             y = np.empty(m)
-            y[:n] = (kern.band_apply(ap, dp) + kern.band_apply(ah, Kdp + z * hs) + tdiag * dth
-                     + np.concatenate([[0.0], tsub[1:] * dth[:-1]]))
+            y[:n] = kern.band_apply(ap, dp) + kern.band_apply(ah, Kdp + z * hs) + _theta_apply(tsub, tdiag, dth)
             if k:
                 y[n:n + k] = da[G] / hc * (Kdp[G] + z * hs) - db[G] * w
             y[-1] = dx / st.w * dp.sum()
@@ -851,7 +848,7 @@ class _Solver:
               cav=None, krylov: bool | None = None, method: str | None = None, theta=None):
         """Newton for one step; krylov chooses the linear solver (None: the solver's own choice),
         method the complementarity (None: the solver's). "fischer_burmeister": solve_fb (cav is not
-        used; the fill fractions of the last converged solve are the first guess)."""
+        used; theta, the fill fractions of the state p belongs to, is the first guess)."""
         if (method or self.complementarity) == "fischer_burmeister":
             return self.solve_fb(p, h0, st, where, max_iter, krylov, theta)
         krylov = self.krylov_newton if krylov is None else krylov

@@ -376,9 +376,11 @@ def test_bad_inputs_raise_input_error():
 WINDOW = (0.30, 0.305)
 
 
-def window_run(lub, rq_m):
-    kin = ehl.example_kinematics(3000.0, window=WINDOW, points=11)
-    return ehl.solve_engagement(kin, lub, Roughness.from_rq(rq_m), GEAR, EHLOptions(grid_points=256, max_dx_m=3e-6))
+def window_run(lub, rq_m, window=WINDOW, load_scale=1.0, snapshots=0):
+    kin = ehl.example_kinematics(3000.0, window=window, points=11)
+    kin = dataclasses.replace(kin, load_n=kin.load_n * load_scale)
+    return ehl.solve_engagement(kin, lub, Roughness.from_rq(rq_m), GEAR, EHLOptions(grid_points=256, max_dx_m=3e-6),
+                                snapshots=snapshots)
 
 
 @pytest.fixture(scope="module")
@@ -425,11 +427,9 @@ def test_cool_oil_thickens_film_and_lowers_asperity_load(rough_runs):
     assert cool.asperity_load_fraction.mean() <= hot.asperity_load_fraction.mean()
 
 
-def fb_window(scale=1.0, **opts):
-    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.32), points=11)
-    kin = dataclasses.replace(kin, load_n=kin.load_n * scale)
-    return ehl.solve_engagement(kin, LUB90, Roughness.from_rq(0.3e-6), GEAR,
-                                EHLOptions(grid_points=256, max_dx_m=3e-6, **opts), snapshots=40)
+def fb_window(scale=1.0):
+    """A longer rough window (Rq 0.3 um, 90 C) with asperity contacts."""
+    return window_run(LUB90, 0.3e-6, window=(0.30, 0.32), load_scale=scale, snapshots=40)
 
 
 @pytest.fixture(scope="module")
