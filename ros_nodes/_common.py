@@ -9,7 +9,7 @@ topic                      type                                        QoS
 engagement_request         tribodyn_msgs/EngagementRequest             EXCHANGE: reliable, keep
 engagement_reply           tribodyn_msgs/EngagementReply               last 16, volatile (one a
                                                                        iteration; seq. + retry)
-ehl_snapshot               tribodyn_msgs/EhlSnapshot                   reliable, keep last 64
+ehl_snapshot               tribodyn_msgs/EhlSnapshot                   reliable, keep last 64, transient local
 solution                   tribodyn_msgs/SolutionSummary               LATCHED: reliable,
                                                                        transient local, depth 1
 sensors                    tribodyn_msgs/SensorBlock                   STREAM: sensor data (best
@@ -45,8 +45,10 @@ NAMESPACE = "/tribodyn"
 
 EXCHANGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=16, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
+# transient-local: a rerun bridge or recorder matched after the first engagement still gets its
+# snapshots (measured: fresh-clone CI .rrd files without /ehl/pressure, /ehl/film with volatile QoS)
 SNAPSHOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=qos_profile_sensor_data.reliability,

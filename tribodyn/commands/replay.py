@@ -72,6 +72,10 @@ def run(args):
                 say(f"replay: skipping {ch.topic}: type {schema.name} is not installed")
                 continue
             qos = _qos_from_metadata(ch.metadata, QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy)
+            if rc.TOPICS.get(ch.topic, (None, qos))[1].durability == DurabilityPolicy.TRANSIENT_LOCAL:
+                # today's nodes offer it transient-local (a recording made before may say volatile): a
+                # transient-local publisher serves volatile and transient-local readers alike
+                qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
             pubs[cid] = node.create_publisher(cls, ch.topic, qos)
             counts[ch.topic] = 0
         if not pubs:
