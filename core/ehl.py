@@ -134,6 +134,7 @@ OPEN_WIDTH = 1.0
 FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
+FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
 
@@ -504,13 +505,19 @@ class _Solver:
         self.grid, self.lb = grid, lb
         self.complementarity = complementarity
         if linear_solver == "auto":
-            linear_solver = "krylov" if grid.n > KRYLOV_NEWTON_MIN_N else "dense"
+            # Fischer-Burmeister: dense LU at every size (measured at N = 1024, Rq 0.66 um, a 17-step
+            # window: 35 ms a Newton iteration; the Krylov variant 62 ms, its GMRES preconditioned by
+            # the previous iteration's dense block needs tens of iterations)
+            krylov = grid.n > KRYLOV_NEWTON_MIN_N and complementarity != "fischer_burmeister"
+            linear_solver = "krylov" if krylov else "dense"
         self.krylov_newton = linear_solver == "krylov"
         self.n_gmres = 0
         self.last_step = 1.0
         self.n_fallback = 0
         self.p_scale, self.h_scale = p_scale, h_scale
         self.lu = None
+        self.fb_pre = None       # Fischer-Burmeister Krylov: LU of the last dense n x n block (preconditioner)
+        self.fb_refresh = False  # ... refactorised at the next Newton step (set after every GMRES solve)
         self.row_scale = None
         self.fixed = None
         self.n_factor = 0
@@ -687,14 +694,18 @@ class _Solver:
         rhs[:n] = -R - jp
         rhs[n:n + k] = -phi[G] - da[G] / hc * Kdp[G] if k else 0.0
         rhs[-1] = -eload - dx / st.w * dp_part.sum()
-        sol = self._fb_krylov(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs) if krylov else None
-        if krylov and sol is None:
-            self.n_fallback += 1          # GMRES failed: this step by dense LU
+        sol = None
+        if krylov and not self.fb_refresh:
+            sol = self._fb_krylov(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
+            if sol is None:
+                self.n_fallback += 1          # GMRES failed: this step by dense LU
         if sol is None:
             J = np.empty((m, m))
             rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, dx / st.w, ps, hs, hc, J)
-            d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
-            self.n_factor += 1
+            d = self._fb_dense_solve(J, n, rhs * rs, keep=krylov)
+            if krylov:
+                self.fb_pre = (self.fb_pre_lu, rs[:n].copy())
+                self.fb_refresh = False
         else:
             d, rs = sol
         t = d[:n]
@@ -726,6 +737,8 @@ class _Solver:
         # start from the fill fractions of the state p belongs to (None: a full film)
         theta = np.ones(n) if theta is None else np.minimum(theta, 1.0)
         theta[0] = theta[-1] = 1.0
+        if FB_PREDICT:
+            p = self._close_gaps(p, h0, st)
         cap = MAX_STEP * max(1.0, float(p.max()) / ps)
         F, resid, da, db, gap = self._fb_system(p, h0, theta, st)
         mx = math.inf
@@ -763,11 +776,70 @@ class _Solver:
         raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO) did not converge in {max_iter} "
                                f"iterations; load error {abs(resid[-1]):.2e}")
 
+    def _fb_dense_solve(self, J, n, b, keep: bool):
+        """Solve J d = b (J the scaled m x m step matrix). keep: by the LU of its n x n block and the
+        Schur complement of the bordering (exact), keeping the block's LU as the Krylov preconditioner
+        of the next Newton steps (self.fb_pre_lu); otherwise, or if the block is singular, by one LU."""
+        self.n_factor += 1
+        if keep:
+            a, piv, info = lapack.dgetrf(J[:n, :n])
+            lu = (a, piv)
+            if info == 0 and np.all(np.isfinite(a)):
+                C, D, E = J[:n, n:], J[n:, :n], J[n:, n:]
+                Y = sla.lu_solve(lu, C, check_finite=False)
+                try:
+                    S = sla.lu_factor(E - D @ Y, check_finite=False)
+                    y1 = sla.lu_solve(lu, b[:n], check_finite=False)
+                    z = sla.lu_solve(S, b[n:] - D @ y1, check_finite=False)
+                    d = np.concatenate([y1 - Y @ z, z])
+                    if np.all(np.isfinite(d)):
+                        self.fb_pre_lu = lu
+                        return d
+                except (ValueError, np.linalg.LinAlgError):
+                    pass
+        self.fb_pre_lu = None
+        return sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), b, check_finite=False)
+
+    def _close_gaps(self, p, h0, st: _Step, rounds: int = 10):
+        """Predictor: the moved roughness, under the previous pressure, leaves nodes below the contact
+        film (measured: gaps of -50 nm, ten contact films, at N = 746, Rq 0.3 um), from which the
+        semismooth Newton wandered for tens of iterations. Add the pressure dp >= 0 at those nodes that
+        brings them back to h_c (the small elastic contact problem K_AA dp_A = h_c - h_A; nodes with
+        dp < 0 leave A, nodes the deflection closes join it)."""
+        grid = self.grid
+        x = grid.x
+        h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
+        self.n_fft += 1
+        hc = CONTACT_FILM_M
+        act = h < hc
+        act[0] = act[-1] = False
+        if not act.any():
+            return p
+        dp = np.zeros_like(p)
+        for _ in range(rounds):
+            A = np.nonzero(act)[0]
+            dA = np.linalg.solve(grid.kern[np.abs(A[:, None] - A[None, :])], hc - h[A])
+            dp[:] = 0.0
+            dp[A] = dA
+            neg = dA < 0.0
+            hn = h + grid.deflect(dp)
+            self.n_fft += 1
+            new = (hn < hc * (1.0 - 1e-9)) & ~act
+            new[0] = new[-1] = False
+            if not neg.any() and not new.any():
+                break
+            act[A[neg]] = False
+            act |= new
+            if not act.any():
+                return p
+        return p + np.maximum(dp, 0.0)
+
     def _fb_krylov(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs):
         """The system of _fb_step by right-preconditioned GMRES (matrix-free: deflection by FFT).
-        Preconditioner: the band |i - j| <= KRYLOV_BAND of the n x n block (t unknowns, Reynolds rows),
-        with the bordering (theta columns and phi rows of the gap-branch nodes, the h0 column and the
-        load row) eliminated exactly by a small Schur complement. Returns (d, row scales) or None."""
+        Preconditioner: the LU of the last dense n x n block (t unknowns, Reynolds rows; _fb_dense_solve),
+        before the first one the band |i - j| <= KRYLOV_BAND of this block; the bordering (theta
+        columns and phi rows of the gap-branch nodes, the h0 column and the load row) is eliminated
+        exactly by a small Schur complement. Returns (d, row scales) or None."""
         grid, n, dx = self.grid, self.grid.n, self.grid.dx
         ps, hs, q = self.p_scale, self.h_scale, KRYLOV_BAND
         hc = FB_GAP_SCALE * CONTACT_FILM_M
@@ -804,12 +876,24 @@ class _Solver:
             E[r, r] = -rs[n + r] * db[g]
             E[r, k] = rs[n + r] * da[g] * hs / hc
         D[k] = rs[-1] * dx / st.w * ps * b1
-        lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
-        if info != 0:
-            return None
-        Y = np.empty((n, k + 1))
-        for c in range(k + 1):
-            Y[:, c], _ = lapack.dgbtrs(lu, q, q, C[:, c], piv)
+        pre = self.fb_pre
+        if pre is not None and pre[0] is not None and pre[0][0].shape[0] == n:
+            # a recent dense block (its own row scales) as the preconditioner of this one
+            lu_d, rs_d = pre
+            remap = rs_d / rs[:n]
+
+            def block(r):
+                return sla.lu_solve(lu_d, r * (remap[:, None] if r.ndim == 2 else remap), check_finite=False)
+        else:
+            lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
+            if info != 0:
+                return None
+
+            def block(r):
+                if r.ndim == 2:
+                    return np.column_stack([lapack.dgbtrs(lu, q, q, r[:, c], piv)[0] for c in range(r.shape[1])])
+                return lapack.dgbtrs(lu, q, q, r, piv)[0]
+        Y = block(C)
         S = E - D @ Y
         try:
             Slu = sla.lu_factor(S, check_finite=False)
@@ -820,7 +904,7 @@ class _Solver:
         self.n_factor += 1
 
         def psolve(r):
-            y1, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
+            y1 = block(r[:n])
             s = sla.lu_solve(Slu, r[n:] - D @ y1, check_finite=False)
             return np.concatenate([y1 - Y @ s, s])
 
@@ -842,6 +926,13 @@ class _Solver:
         d, its, ok = _gmres(mv, psolve, rhs * rs, rtol, KRYLOV_NEWTON_MAX, KRYLOV_RESTARTS)
         self.n_gmres += its
         self.n_fft += its
+        # Newton steps alternate: a dense block LU (exact), then GMRES preconditioned by it. Measured
+        # at N = 1024, Rq 0.66 um: 33 ms a Newton iteration; refactorising only after GMRES took more
+        # than 20 iterations: 47 ms (its failures cost splits); dense LU every iteration: 38 ms; the
+        # banded preconditioner alone failed in 44 % of the Newton steps (dense fallback): 150 ms
+        self.fb_refresh = True
+        if DEBUG:
+            print(f"   gmres {its} ok {ok} dense_pre {pre is not None and pre[0] is not None} k {k}")
         return (d, rs) if ok else None
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
@@ -1157,24 +1248,34 @@ def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions)
 
 
 def _ramp_roughness(solver, p, h0, F, w, req, u1, u2, rough, dt, where):
-    """Fade the roughness in over ROUGH_RAMP pseudo-steps (a failing pseudo-step is split in 2, 4, ...)."""
-    frac = 0.0
-    j = 0
-    while frac < 1.0:
-        j += 1
+    """Fade the roughness in over ROUGH_RAMP pseudo-steps of dt. A failing pseudo-step is reached by
+    2, 4, ... substeps, and then its own equations are solved from their end, as in a split time step:
+    the ramp's result does not depend on which pseudo-steps needed a split (the substeps' finer
+    squeeze discretisation had changed the first steps' Fs by up to 14 % at N = 1024, Rq 0.66 um)."""
+    for j in range(1, ROUGH_RAMP + 1):
+        lo, hi = (j - 1) / ROUGH_RAMP, j / ROUGH_RAMP
+        label = where + f" (roughness ramp to {hi:.3f})"
         for depth in range(MAX_SPLIT + 1):
-            inc = 1.0 / ROUGH_RAMP / 2**depth
-            nxt = min(1.0, frac + inc)
-            st = _Step(w, req, u1, u2, rough * nxt, 2**depth / dt, F.carry)
+            nsub = 2**depth
             try:
-                p1, h01, F1, its, res, eload = solver.solve(p, h0, st, where + f" (roughness ramp to {nxt:.3f})",
-                                                            cav=F.cav, theta=F.theta)
+                pp, hh, FF = p, h0, F
+                for i in range(1, nsub + 1):
+                    a = lo + (hi - lo) * i / nsub
+                    st = _Step(w, req, u1, u2, rough * a, nsub / dt, FF.carry)
+                    pp, hh, FF, *_ = solver.solve(pp, hh, st, label + (f" (substep {i}/{nsub})" if nsub > 1 else ""),
+                                                  cav=FF.cav, theta=FF.theta)
                 break
             except ConvergenceError:
                 solver.lu = None
                 if depth == MAX_SPLIT:
                     raise
-        p, h0, F, frac = p1, h01, F1, nxt
+        if nsub > 1 and POLISH_SPLITS:
+            try:
+                st = _Step(w, req, u1, u2, rough * hi, 1.0 / dt, F.carry)
+                pp, hh, FF, *_ = solver.solve(pp, hh, st, label + " (after split)", cav=FF.cav, theta=FF.theta)
+            except ConvergenceError:
+                solver.lu = None     # keep the substeps' solution
+        p, h0, F = pp, hh, FF
     return p, h0, F
 
 
