@@ -50,6 +50,59 @@ def relax(new: PairLubrication, old: PairLubrication | None, relaxation: float) 
                            w * new.rolling_friction_n + (1 - w) * old.rolling_friction_n)
 
 
+ANDERSON_MAX_COEFFICIENT = 50.0  # a larger mixing coefficient means nearly dependent differences: restart
+ANDERSON_MAX_GROWTH = 10.0       # ... and so does a residual 10x the smallest of the history
+
+
+class LubricationMixer:
+    """The lubrication fed to the next dynamics solve, from the EHL output G(x) for the input x.
+
+    acceleration "none": x_next = w G(x) + (1 - w) x (relaxation w, 1 = the paper's plain loop).
+    "anderson": Anderson acceleration (Walker & Ni 2011, type II) of the fixed point x = G(x) over the
+    last `depth` feedbacks, on (cm, Fs, Fr) each scaled by its first peak: x_next = G(x_k) - dG gamma,
+    gamma minimising |f_k - dF gamma| (f = G(x) - x). Where the plain loop does not contract
+    (measured: 1450 Hz Rq 0.3 um stalls at ~3e-3) it converges. Safeguard: the history restarts
+    (plain step) when a coefficient exceeds ANDERSON_MAX_COEFFICIENT or the residual grew more than
+    ANDERSON_MAX_GROWTH times the history's smallest. The first feedback is not mixed."""
+
+    def __init__(self, acceleration: str = "none", relaxation: float = 1.0, depth: int = 2):
+        self.acceleration, self.relaxation, self.depth = acceleration, relaxation, depth
+        self.history: list[tuple[np.ndarray, np.ndarray]] = []
+        self.scale = None
+        self.restarts = 0
+
+    @staticmethod
+    def _vec(lub: PairLubrication) -> np.ndarray:
+        return np.concatenate([lub.mesh_damping_ns_per_m, lub.sliding_friction_n, lub.rolling_friction_n])
+
+    def mix(self, new: PairLubrication, old: PairLubrication | None) -> PairLubrication:
+        if self.acceleration == "none":
+            return relax(new, old, self.relaxation)
+        if old is None:
+            return new    # the first feedback (from Fs = Fr = cm = 0, far from the rest) is not mixed
+        g, x = self._vec(new), self._vec(old)
+        n = new.engagement_position.shape[0]
+        if self.scale is None or self.scale.shape != g.shape:
+            self.history, self.scale = [], np.repeat([max(np.abs(g[i * n:(i + 1) * n]).max(), 1e-12)
+                                                      for i in range(3)], n)
+        self.history.append((x / self.scale, g / self.scale))
+        h = self.history[-(self.depth + 1):]
+        if len(h) < 2:
+            return new
+        f = [gg - xx for xx, gg in h]
+        dF = np.column_stack([f[i + 1] - f[i] for i in range(len(f) - 1)])
+        dG = np.column_stack([h[i + 1][1] - h[i][1] for i in range(len(h) - 1)])
+        gamma = np.linalg.lstsq(dF, f[-1], rcond=None)[0]
+        norms = [np.linalg.norm(fi) for fi in f]
+        if (not np.all(np.isfinite(gamma)) or np.abs(gamma).max() > ANDERSON_MAX_COEFFICIENT
+                or norms[-1] > ANDERSON_MAX_GROWTH * min(norms)):
+            self.history = self.history[-1:]
+            self.restarts += 1
+            return new
+        v = (h[-1][1] - dG @ gamma) * self.scale
+        return PairLubrication(new.engagement_position, v[:n], v[n:2 * n], v[2 * n:])
+
+
 @dataclass(frozen=True)
 class PairHistories:
     """Per tooth pair over one mesh cycle (rows: pair j = 0, 1, ...; NaN-free, 0 out of contact)."""
@@ -139,10 +192,11 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
     eng = None
     history: list[float] = []
     converged = False
+    mixer = LubricationMixer(opts.acceleration, opts.relaxation, opts.anderson_depth)
     for k in range(1, opts.max_iterations + 1):
         step_cb = None if ehl_progress is None else (lambda i, n, k=k: ehl_progress(k, i, n))
         eng, lub_new = ehl_step(cfg, kin, progress=step_cb)
-        lub = relax(lub_new, lub, opts.relaxation)
+        lub = mixer.mix(lub_new, lub)
         dyn_new, kin = dynamics_step(cfg, lub, previous=dyn)
         r = mesh_force_residual(dyn_new.mesh_force_n, dyn.mesh_force_n)
         history.append(r)

@@ -247,6 +247,8 @@ class DynamicsNode(Node):
                 self.diag.report("ok", "run started", run_id=self.run_id)
                 dyn, kin = C.dynamics_step(cfg, None)
                 lub, eng, history, converged = None, None, [], False
+                mixer = C.LubricationMixer(cfg.coupling.acceleration, cfg.coupling.relaxation,
+                                           cfg.coupling.anderson_depth)
                 for k in range(1, cfg.coupling.max_iterations + 1):
                     rep = self.request(k, kin)
                     if rep.status != EngagementReply.STATUS_OK:
@@ -256,7 +258,7 @@ class DynamicsNode(Node):
                     s = nparray(rep.engagement_position)
                     lub_new = PairLubrication(s, nparray(rep.mesh_damping_ns_per_m), nparray(rep.sliding_friction_n),
                                               nparray(rep.rolling_friction_n))
-                    lub = C.relax(lub_new, lub, cfg.coupling.relaxation)
+                    lub = mixer.mix(lub_new, lub)
                     eng = SimpleNamespace(engagement_position=nparray(rep.ehl_engagement_position),
                                           f1_n=nparray(rep.f1_n), f2_n=nparray(rep.f2_n),
                                           h_min_m=nparray(rep.diagnostics.h_min_m),

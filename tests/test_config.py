@@ -149,3 +149,11 @@ def test_cli_bad_toml_file_one_line(tmp_path):
     p.write_text("[operating\n")
     r = _cli("config", "show", "--config", str(p))
     assert r.returncode == 2 and str(p) in r.stderr and "line 1" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_coupling_acceleration_choices_named():
+    for bad, field, allowed in (({"acceleration": "broyden"}, "coupling.acceleration", "'none', 'anderson'"),
+                                ({"anderson_depth": 0}, "coupling.anderson_depth", "[1, 10]")):
+        with pytest.raises(InputError) as e:
+            config_from_dict({"coupling": bad})
+        assert e.value.field == field and allowed in str(e.value)

@@ -260,3 +260,46 @@ def test_default_executor_workers_use_one_blas_thread_unless_told_otherwise(monk
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")      # a user's choice is kept
     with default_executor(1) as pool:
         assert pool.submit(os.getenv, "OPENBLAS_NUM_THREADS").result() == "2"
+
+
+# ---------------------------------------------------------------------------------------------
+# Anderson acceleration of the loop (coupling.acceleration = "anderson")
+
+def test_anderson_mixer_converges_where_the_plain_loop_does_not():
+    # a fixed point x = G(x) whose error map has spectral radius 1.04 in a 2-D subspace of the
+    # (cm, Fs, Fr) vector: the plain loop cannot converge; Anderson(2) is exact after its first two
+    # differences span the subspace (measured: error 1.2e-13 at the 4th feedback, 0 restarts)
+    from tribodyn.core.coupling import LubricationMixer
+    from tribodyn.core.exchange import PairLubrication
+    n = 50
+    s = np.linspace(0.0, 1.7, n)
+    rng = np.random.default_rng(3)
+    xs = np.concatenate([50 + 10 * rng.random(n), 5 * rng.random(n) - 2.5, rng.random(n)])
+    u, _ = np.linalg.qr(rng.standard_normal((3 * n, 2)))
+    M2 = np.array([[1.05, 0.4], [-0.3, 0.92]])
+    assert max(abs(np.linalg.eigvals(M2))) > 1.0
+
+    def G(x):
+        return xs + u @ (M2 @ (u.T @ (x - xs)))
+
+    def run(acc):
+        mixer, x, errs = LubricationMixer(acc, 1.0, 2), None, []
+        for _ in range(8):
+            g = G(np.zeros(3 * n) if x is None else LubricationMixer._vec(x))
+            x = mixer.mix(PairLubrication(s, g[:n], g[n:2 * n], g[2 * n:]), x)
+            errs.append(np.abs(LubricationMixer._vec(x) - xs).max())
+        return errs, mixer
+    plain, _ = run("none")
+    acc, mixer = run("anderson")
+    assert plain[-1] > 1.0                                 # the plain loop does not converge
+    assert acc[-1] < 1e-9 * np.abs(xs).max() and mixer.restarts == 0
+
+
+def test_anderson_loop_reaches_the_plain_loops_point(solved):
+    # smooth 3000 Hz: the plain loop converges in 2 feedbacks; Anderson must end on the same
+    # operating point (within the Eq. 12 tolerance; the first feedback is not mixed)
+    plain = solved[(3000.0, 0.0)]
+    r = solve_coupled(small(3000.0, **{"coupling.acceleration": "anderson"}))
+    assert r.converged and r.residual < 1e-5
+    # both are within 1e-5 of the fixed point in Eq. 12's measure (as the relaxation test)
+    assert mesh_force_residual(r.dynamics.mesh_force_n, plain.dynamics.mesh_force_n) < 3e-5
