@@ -7,8 +7,8 @@ Prints seconds for one coupled point at 3000 Hz, then the Fig. 5 sweep (500-3500
 steps) on all cores, and the parallel efficiency sum(point times) / (workers * wall time).
 Targets (issue 5, Rq 0.66 um at the paper's resolution): <= 15 s a point, the 3-roughness sweep
 <= 10 min, efficiency >= 85 %. Rough surfaces are opt-in because a rough engagement at N = 1024
-takes about 15-20 minutes today (150 ms an EHL step, ~7400 steps; issue 4), and the rough Eq. 12
-loop stalls near 1e-3 (measured at 3000 Hz, Rq 0.66: 4.6e-2, 1.2e-3, ...).
+takes about 1-2 hours today (Fischer-Burmeister: 0.4-0.7 s an EHL step, ~10000 steps at 3000 Hz;
+issue 4).
 """
 from __future__ import annotations
 

@@ -9,6 +9,12 @@ surfaces, and active_set), then the same with the tooth load scaled by 1 + d for
 cm and p_max over the steps (relative to their peak), its rms, the first step changed by more than
 1e-3 and how many steps were split differently. A smooth map changes in proportion to d.
 
+Measured (session 5, after the gap predictor and its plain-start retry, 229 s): the same figures
+(Fischer-Burmeister 3000 Hz: Fs 6.9e-7, 6.9e-5, 6.7e-3; 1450 Hz: 2.5e-6, 2.5e-4, 2.7e-2), with 2 and
+9 split steps instead of 51-73, and 17-26 s / 30-37 s an engagement (with other jobs on the machine)
+instead of 27 / 44 s. Without the retry
+one 1450 Hz step (258) failed every split from the predicted start at d = 1e-7 and was solved by the
+active-set fallback: Fs jumped 2.4e-2 there.
 Measured (session 4, 358 s): Fischer-Burmeister changes in proportion over the whole range at both
 frequencies (3000 Hz: Fs max 6.9e-7, 6.9e-5, 6.7e-3 of its peak for d = 1e-9, 1e-7, 1e-5, a gain of
 690; 1450 Hz: 2.5e-6, 2.5e-4, 2.7e-2, gain 2500; h_min 5.0 nm = h_c), although the splits differ at

@@ -518,6 +518,7 @@ class _Solver:
         self.lu = None
         self.fb_pre = None       # Fischer-Burmeister Krylov: LU of the last dense n x n block (preconditioner)
         self.fb_refresh = False  # ... refactorised at the next Newton step (set after every GMRES solve)
+        self.n_predict_retry = 0 # Fischer-Burmeister steps solved from the plain start after the predicted one failed
         self.row_scale = None
         self.fixed = None
         self.n_factor = 0
@@ -729,7 +730,6 @@ class _Solver:
         balance); and the load balance. No node classes switch: the discrete solution is a root of
         one semismooth system (Woloszynski et al. 2015 solve the JFO complementarity the same way)."""
         n = self.grid.n
-        ps, hs = self.p_scale, self.h_scale
         krylov = self.krylov_newton if krylov is None else krylov
         # semismooth Newton can wander for a while before it locks onto the solution's node branches
         # (measured: a 1700 Hz Rq 0.66 substep converged after 94 iterations, quadratically in the last 6)
@@ -738,7 +738,19 @@ class _Solver:
         theta = np.ones(n) if theta is None else np.minimum(theta, 1.0)
         theta[0] = theta[-1] = 1.0
         if FB_PREDICT:
-            p = self._close_gaps(p, h0, st)
+            # the predicted start first; if Newton fails from it, the previous state itself (measured:
+            # one step of a 1450 Hz engagement failed every split from the predicted start, and
+            # converged unsplit from the plain one, on the same solution as its neighbours' runs)
+            try:
+                return self._fb_newton(self._close_gaps(p, h0, st), h0, theta.copy(), st, where, max_iter, krylov)
+            except ConvergenceError:
+                self.n_predict_retry += 1
+        return self._fb_newton(p, h0, theta, st, where, max_iter, krylov)
+
+    def _fb_newton(self, p, h0, theta, st: _Step, where: str, max_iter: int, krylov: bool):
+        """The Newton iteration of solve_fb from (p, h0, theta)."""
+        n = self.grid.n
+        ps = self.p_scale
         cap = MAX_STEP * max(1.0, float(p.max()) / ps)
         F, resid, da, db, gap = self._fb_system(p, h0, theta, st)
         mx = math.inf

@@ -39,30 +39,34 @@ def solved():
 # contacts closed to h_c) and at most 5 EHL feedbacks. max_dx_m 8e-6 raises the EHL grid to N = 153
 # at 3000 Hz and 179 at 1450 Hz; N = 128 at 2150 and 1700 Hz. 5-45 s a feedback, one BLAS thread.
 #
-# Measured (Eq. 12 residual after each feedback, 10 allowed; session 4):
+# Measured (Eq. 12 residual after each feedback, 10 allowed; session 4, the same in session 5):
 #   2150 Hz Rq 0.3:        1.1e-3 5.5e-5 8.5e-7                   CONVERGED
 #   3000 Hz Rq 0.3:        1.3e-3 7.2e-5 1.3e-6                   CONVERGED
 #   1700 Hz Rq 0.3:        2.4e-3 5.2e-4 6.1e-5 2.9e-5 7.4e-6     CONVERGED
 #   1700 Hz Rq 0.3, 60 C:  1.2e-3 1.1e-4 1.5e-5 2.4e-6            CONVERGED
 #   1700 Hz Rq 0.3, 30 C:  9.2e-4 2.1e-5 1.0e-7                   CONVERGED
-#   1450 Hz Rq 0.3:        1.2e-2 1.4e-3 2.5e-3 2.9e-3 2.9e-3 2.7e-3 ... 2.8e-3   (stalls)
+#   1450 Hz Rq 0.3:        1.2e-2 1.4e-3 2.5e-3 2.9e-3 2.9e-3 2.7e-3 ... 2.8e-3   (stalls: the loop does
+#                          not contract although the EHL map is smooth there, `python -m bench sensitivity`)
+#   1450 Hz Rq 0.3, coupling.acceleration = anderson: converges at the 12th feedback (see ACCELERATED)
 #   3000 Hz Rq 0.66:       an EHL time step fails (roughness ramp of a later feedback) after 371 s
 # With the active set (session 3) only 2150, 3000 Hz Rq 0.3 and 1700 Hz 30 C converged: its rough
 # discrete problem had several solutions (nodes held at p = 0 between interpenetrating surfaces),
 # so the EHL map jumped. Rq 0.66 is left to `python -m bench coupled` (3000 Hz fails as above;
 # 1700 Hz costs ~6 min a feedback: 120 Newton iterations a step in heavy contact).
 #
-# So: the one rough point that does not converge is a strict xfail (XPASS fails the suite once the
-# loop converges). Where the numbers contradict DESIGN §2 the mark accepts any failure (the
-# measured disagreement is in its reason).
+# So: the rough point the plain loop cannot converge runs with Anderson acceleration; the suite
+# allows it 6 feedbacks (35 s each) of the 12 it needs, so it is a strict xfail for convergence
+# (XPASS fails the suite) and a test of its own checks that Anderson leaves the plain loop's plateau.
+# Where the numbers contradict DESIGN §2 the mark accepts any failure (the measured disagreement is
+# in its reason).
 ROUGH = {"coupling.max_iterations": 5}
-# the stalled point is stopped after 3 feedbacks (it costs 45 s a feedback; its residual history
-# above shows that 10 do not converge either)
-STALLED = {(1450.0, 0.3, 90.0)}
+ACCELERATED = {(1450.0, 0.3, 90.0)}
 
 
 def rough_settings(key):
-    return {"coupling.max_iterations": 3} if key in STALLED else ROUGH
+    if key in ACCELERATED:
+        return {"coupling.max_iterations": 6, "coupling.acceleration": "anderson"}
+    return ROUGH
 
 
 class NotConverged(AssertionError):
@@ -131,8 +135,9 @@ def points():
 @pytest.mark.parametrize("f_hz, rq_um, t_c", [
     (1450.0, 0.0, 90.0), (2150.0, 0.0, 90.0), (3000.0, 0.0, 90.0),
     (1700.0, 0.3, 30.0), (1700.0, 0.3, 60.0), (1700.0, 0.3, 90.0), (2150.0, 0.3, 90.0), (3000.0, 0.3, 90.0),
-    pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3: 1.2e-2 1.4e-3 2.5e-3 (3 allowed; "
-                                                      "2.9e-3 2.9e-3 2.7e-3 ... 2.8e-3 after 10)")),
+    pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3, Anderson: 6 feedbacks allowed, "
+                                                      "converges at the 12th (8.6e-6, measured); the plain "
+                                                      "loop stalls at 2.7e-3 .. 2.9e-3")),
 ])
 def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
     r = solved[(f_hz, rq_um)] if rq_um == 0 else request.getfixturevalue("points").converged(f_hz, rq_um, t_c)
@@ -293,6 +298,15 @@ def test_anderson_mixer_converges_where_the_plain_loop_does_not():
     acc, mixer = run("anderson")
     assert plain[-1] > 1.0                                 # the plain loop does not converge
     assert acc[-1] < 1e-9 * np.abs(xs).max() and mixer.restarts == 0
+
+
+def test_anderson_leaves_the_plain_loops_plateau_at_1450hz_rough(points):
+    # 1450 Hz Rq 0.3 um: the plain loop stays at 2.7e-3 .. 2.9e-3 from its 3rd to its 10th feedback
+    # (measured, see the table above). Anderson, 6 feedbacks: measured 1.2e-2 1.4e-3 9.1e-4 1.4e-3
+    # 8.3e-4 2.0e-4 (and 8.6e-6 at the 12th). Asserted: the 6th below 6e-4, 4x under the plateau.
+    r = points.submit(1450.0, 0.3).result()
+    assert r.config.coupling.acceleration == "anderson" and r.iterations == 6
+    assert r.residual_history[-1] < 6e-4
 
 
 def test_anderson_loop_reaches_the_plain_loops_point(solved):
