@@ -361,6 +361,37 @@ def test_a_split_step_ends_on_its_own_unsplit_equations(monkeypatch):
     assert np.abs(r1.h_central_m - ref.h_central_m).max() > 100 * np.abs(r.h_central_m - ref.h_central_m).max()
 
 
+def test_a_split_roughness_ramp_pseudo_step_ends_on_its_own_equations(monkeypatch):
+    # the ramp that fades the roughness in at the start of contact: a pseudo-step that needed
+    # substeps must give the same engagement (measured without the final unsplit solve: the first
+    # steps' Fs moved by up to 14 % at N = 1024, Rq 0.66 um, with the split pattern)
+    ref = window_run(LUB90, 0.3e-6)
+    orig = ehl._Solver.solve
+    forced = {"(roughness ramp to 0.300)", "(roughness ramp to 0.700)"}
+
+    def first_attempt_fails(self, p, h0, st, where, *a, **k):
+        key = next((f for f in forced if where.endswith(f)), None)
+        if key is not None:
+            forced.discard(key)
+            raise ConvergenceError(where, 1.0, "forced")
+        return orig(self, p, h0, st, where, *a, **k)
+
+    monkeypatch.setattr(ehl._Solver, "solve", first_attempt_fails)
+    r = window_run(LUB90, 0.3e-6)
+    assert not forced
+    # measured 2.6e-12 of the Fs peak (the Newton tolerance is 1e-7 p_H); asserted 1e-6 of each peak
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "p_max_pa"):
+        a, b = getattr(r, name), getattr(ref, name)
+        assert np.max(np.abs(a - b)) <= 1e-6 * np.max(np.abs(b)), name
+    # without the unsplit solve the split pseudo-steps' finer squeeze steps change the start
+    # (measured: Fs by 2.0e-3 of its peak on this window)
+    forced.update({"(roughness ramp to 0.300)", "(roughness ramp to 0.700)"})
+    monkeypatch.setattr(ehl, "POLISH_SPLITS", False)
+    r1 = window_run(LUB90, 0.3e-6)
+    d1 = np.max(np.abs(r1.sliding_friction_n - ref.sliding_friction_n))
+    assert d1 > 100 * np.max(np.abs(r.sliding_friction_n - ref.sliding_friction_n)), d1
+
+
 def test_bad_inputs_raise_input_error():
     with pytest.raises(InputError):
         ehl.solve_steady_smooth(-1.0, 0.01, 10.0, 0.0, LUB90, GEAR, EHLOptions())
