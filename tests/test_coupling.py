@@ -39,20 +39,22 @@ def solved():
 # contacts closed to h_c) and at most 5 EHL feedbacks. max_dx_m 8e-6 raises the EHL grid to N = 153
 # at 3000 Hz and 179 at 1450 Hz; N = 128 at 2150 and 1700 Hz. 5-45 s a feedback, one BLAS thread.
 #
-# Measured (Eq. 12 residual after each feedback, 10 allowed; session 4, the same in session 5):
-#   2150 Hz Rq 0.3:        1.1e-3 5.5e-5 8.5e-7                   CONVERGED
-#   3000 Hz Rq 0.3:        1.3e-3 7.2e-5 1.3e-6                   CONVERGED
-#   1700 Hz Rq 0.3:        2.4e-3 5.2e-4 6.1e-5 2.9e-5 7.4e-6     CONVERGED
-#   1700 Hz Rq 0.3, 60 C:  1.2e-3 1.1e-4 1.5e-5 2.4e-6            CONVERGED
-#   1700 Hz Rq 0.3, 30 C:  9.2e-4 2.1e-5 1.0e-7                   CONVERGED
+# Measured (Eq. 12 residual after each feedback, 10 allowed; session 5, after the gap predictor):
+#   2150 Hz Rq 0.3:        1.1e-3 5.6e-5 8.9e-7                   CONVERGED (fbx_rms 25.75 N)
+#   3000 Hz Rq 0.3:        1.3e-3 6.4e-5 1.3e-6                   CONVERGED (3.12 N)
+#   1700 Hz Rq 0.3:        2.4e-3 5.2e-4 6.9e-5 8.7e-6            CONVERGED (400.6 N)
+#   1700 Hz Rq 0.3, 60 C:  1.2e-3 1.1e-4 1.6e-5 2.5e-6            CONVERGED (260.7 N)
+#   1700 Hz Rq 0.3, 30 C:  9.2e-4 2.1e-5 1.1e-7                   CONVERGED (207.5 N)
 #   1450 Hz Rq 0.3:        1.2e-2 1.4e-3 2.5e-3 2.9e-3 2.9e-3 2.7e-3 ... 2.8e-3   (stalls: the loop does
 #                          not contract although the EHL map is smooth there, `python -m bench sensitivity`)
 #   1450 Hz Rq 0.3, coupling.acceleration = anderson: converges at the 12th feedback (see ACCELERATED)
-#   3000 Hz Rq 0.66:       an EHL time step fails (roughness ramp of a later feedback) after 371 s
+#   3000 Hz Rq 0.66:       1.2e-2 8.3e-5 7.7e-5 1.0e-4 1.1e-5 9.5e-5 8.0e-6   CONVERGED (575 s;
+#                          fbx_rms 32.0 N, cm_max 58.8 N s/m; session 4: an EHL step failed)
+#   1700 Hz Rq 0.66:       an EHL time step fails every split (step 303 of the first engagement, 104 s)
 # With the active set (session 3) only 2150, 3000 Hz Rq 0.3 and 1700 Hz 30 C converged: its rough
 # discrete problem had several solutions (nodes held at p = 0 between interpenetrating surfaces),
-# so the EHL map jumped. Rq 0.66 is left to `python -m bench coupled` (3000 Hz fails as above;
-# 1700 Hz costs ~6 min a feedback: 120 Newton iterations a step in heavy contact).
+# so the EHL map jumped. Rq 0.66 is left out of the suite (10 min a point at 3000 Hz; 1700 Hz fails:
+# the reduced grid's 8 um cells are too coarse for it).
 #
 # So: the rough point the plain loop cannot converge runs with Anderson acceleration; the suite
 # allows it 6 feedbacks (35 s each) of the 12 it needs, so it is a strict xfail for convergence
@@ -158,7 +160,7 @@ def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
     smooth = points.converged(3000.0, 0.0).summary()["cm_max_ns_per_m"]
     rough = points.converged(3000.0, 0.3).summary()["cm_max_ns_per_m"]
     # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured at Rq 0.3 (Rq
-    # 0.66 is benchmark-only, above): 79.7 vs 3.76 N s/m (21x): the films of 5-10 nm between the
+    # 0.66, outside the suite, above: 58.8 N s/m, 16x): 79.7 vs 3.76 N s/m (21x): the films of 5-10 nm between the
     # asperities and the contacts dominate Eq. 10c's sum of eta*/h. (The smooth value is 25x below
     # the paper's, docs/report.) Asserted: rough at least 5x smooth
     assert rough > 5.0 * smooth, (rough, smooth)
@@ -167,12 +169,12 @@ def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
 def test_fbx_at_1700hz_rises_with_roughness(points):
     fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3)]
     # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.54 N,
-    # Rq 0.3 401.3 N (both converged; Rq 0.66 costs ~6 min a feedback, benchmark-only). Asserted:
+    # Rq 0.3 400.6 N (both converged; Rq 0.66 fails an EHL step on the reduced grid). Asserted:
     # rough above twice smooth (boundary friction at the contacts forces the transverse motion)
     assert fbx[1] > 2.0 * fbx[0], fbx
 
 
-@rough_xfail("1700 Hz Rq 0.3, all converged: fbx_rms 30 C 207.5 N, 60 C 261.3 N, 90 C 401.3 N: it rises "
+@rough_xfail("1700 Hz Rq 0.3, all converged: fbx_rms 30 C 207.5 N, 60 C 260.7 N, 90 C 400.6 N: it rises "
              "with temperature, 60 C is not the lowest", trend_disagrees=True)
 def test_fbx_at_1700hz_lowest_at_60c_for_rq_0p3(points):
     fbx = {t: points.converged(1700.0, 0.3, t).summary()["fbx_rms_n"] for t in (30.0, 60.0, 90.0)}
