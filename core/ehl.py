@@ -280,11 +280,14 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray | None, thet
         # openness of the gap: 0 at the contact film, 1 from (1 + OPEN_WIDTH) h_c on (smoothstep); a
         # face conducts pressure flow in proportion to the openness of both its nodes, so that a closed
         # asperity contact does not pass lubricant through itself (the arithmetic face mean alone would)
-        wo = OPEN_WIDTH * CONTACT_FILM_M
-        t = np.clip((h - CONTACT_FILM_M) / wo, 0.0, 1.0)
-        F.open = t * t * (3.0 - 2.0 * t)
-        F.dopen = 6.0 * t * (1.0 - t) / wo
+        F.open, F.dopen = _smoothstep(h, OPEN_WIDTH * CONTACT_FILM_M)
     return F
+
+
+def _smoothstep(h, width):
+    """0 at the contact film h_c, 1 from h_c + width on (3 t^2 - 2 t^3), and its derivative in h."""
+    t = np.clip((h - CONTACT_FILM_M) / width, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t), 6.0 * t * (1.0 - t) / width
 
 
 def _faces(f, op=None):
@@ -506,8 +509,8 @@ class _Solver:
         self.complementarity = complementarity
         if linear_solver == "auto":
             # Fischer-Burmeister: dense LU at every size (measured at N = 1024, Rq 0.66 um, a 17-step
-            # window: 35 ms a Newton iteration; the Krylov variant 62 ms, its GMRES preconditioned by
-            # the previous iteration's dense block needs tens of iterations)
+            # window: 605 ms a step; the banded-preconditioned Krylov step failed in 44 % of the Newton
+            # steps there, 1238 ms a step. At N = 746, Rq 0.3 um Krylov was faster: 104 vs 245 ms)
             krylov = grid.n > KRYLOV_NEWTON_MIN_N and complementarity != "fischer_burmeister"
             linear_solver = "krylov" if krylov else "dense"
         self.krylov_newton = linear_solver == "krylov"
@@ -516,8 +519,6 @@ class _Solver:
         self.n_fallback = 0
         self.p_scale, self.h_scale = p_scale, h_scale
         self.lu = None
-        self.fb_pre = None       # Fischer-Burmeister Krylov: LU of the last dense n x n block (preconditioner)
-        self.fb_refresh = False  # ... refactorised at the next Newton step (set after every GMRES solve)
         self.n_predict_retry = 0 # Fischer-Burmeister steps solved from the plain start after the predicted one failed
         self.row_scale = None
         self.fixed = None
@@ -695,18 +696,14 @@ class _Solver:
         rhs[:n] = -R - jp
         rhs[n:n + k] = -phi[G] - da[G] / hc * Kdp[G] if k else 0.0
         rhs[-1] = -eload - dx / st.w * dp_part.sum()
-        sol = None
-        if krylov and not self.fb_refresh:
-            sol = self._fb_krylov(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
-            if sol is None:
-                self.n_fallback += 1          # GMRES failed: this step by dense LU
+        sol = self._fb_krylov(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs) if krylov else None
+        if krylov and sol is None:
+            self.n_fallback += 1          # GMRES failed: this step by dense LU
         if sol is None:
             J = np.empty((m, m))
             rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, dx / st.w, ps, hs, hc, J)
-            d = self._fb_dense_solve(J, n, rhs * rs, keep=krylov)
-            if krylov:
-                self.fb_pre = (self.fb_pre_lu, rs[:n].copy())
-                self.fb_refresh = False
+            d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
+            self.n_factor += 1
         else:
             d, rs = sol
         t = d[:n]
@@ -742,7 +739,7 @@ class _Solver:
             # one step of a 1450 Hz engagement failed every split from the predicted start, and
             # converged unsplit from the plain one, on the same solution as its neighbours' runs)
             try:
-                return self._fb_newton(self._close_gaps(p, h0, st), h0, theta.copy(), st, where, max_iter, krylov)
+                return self._fb_newton(self._close_gaps(p, h0, st), h0, theta, st, where, max_iter, krylov)
             except ConvergenceError:
                 self.n_predict_retry += 1
         return self._fb_newton(p, h0, theta, st, where, max_iter, krylov)
@@ -788,30 +785,6 @@ class _Solver:
         raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO) did not converge in {max_iter} "
                                f"iterations; load error {abs(resid[-1]):.2e}")
 
-    def _fb_dense_solve(self, J, n, b, keep: bool):
-        """Solve J d = b (J the scaled m x m step matrix). keep: by the LU of its n x n block and the
-        Schur complement of the bordering (exact), keeping the block's LU as the Krylov preconditioner
-        of the next Newton steps (self.fb_pre_lu); otherwise, or if the block is singular, by one LU."""
-        self.n_factor += 1
-        if keep:
-            a, piv, info = lapack.dgetrf(J[:n, :n])
-            lu = (a, piv)
-            if info == 0 and np.all(np.isfinite(a)):
-                C, D, E = J[:n, n:], J[n:, :n], J[n:, n:]
-                Y = sla.lu_solve(lu, C, check_finite=False)
-                try:
-                    S = sla.lu_factor(E - D @ Y, check_finite=False)
-                    y1 = sla.lu_solve(lu, b[:n], check_finite=False)
-                    z = sla.lu_solve(S, b[n:] - D @ y1, check_finite=False)
-                    d = np.concatenate([y1 - Y @ z, z])
-                    if np.all(np.isfinite(d)):
-                        self.fb_pre_lu = lu
-                        return d
-                except (ValueError, np.linalg.LinAlgError):
-                    pass
-        self.fb_pre_lu = None
-        return sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), b, check_finite=False)
-
     def _close_gaps(self, p, h0, st: _Step, rounds: int = 10):
         """Predictor: the moved roughness, under the previous pressure, leaves nodes below the contact
         film (measured: gaps of -50 nm, ten contact films, at N = 746, Rq 0.3 um), from which the
@@ -848,10 +821,9 @@ class _Solver:
 
     def _fb_krylov(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs):
         """The system of _fb_step by right-preconditioned GMRES (matrix-free: deflection by FFT).
-        Preconditioner: the LU of the last dense n x n block (t unknowns, Reynolds rows; _fb_dense_solve),
-        before the first one the band |i - j| <= KRYLOV_BAND of this block; the bordering (theta
-        columns and phi rows of the gap-branch nodes, the h0 column and the load row) is eliminated
-        exactly by a small Schur complement. Returns (d, row scales) or None."""
+        Preconditioner: the band |i - j| <= KRYLOV_BAND of the n x n block (t unknowns, Reynolds rows),
+        with the bordering (theta columns and phi rows of the gap-branch nodes, the h0 column and the
+        load row) eliminated exactly by a small Schur complement. Returns (d, row scales) or None."""
         grid, n, dx = self.grid, self.grid.n, self.grid.dx
         ps, hs, q = self.p_scale, self.h_scale, KRYLOV_BAND
         hc = FB_GAP_SCALE * CONTACT_FILM_M
@@ -888,24 +860,12 @@ class _Solver:
             E[r, r] = -rs[n + r] * db[g]
             E[r, k] = rs[n + r] * da[g] * hs / hc
         D[k] = rs[-1] * dx / st.w * ps * b1
-        pre = self.fb_pre
-        if pre is not None and pre[0] is not None and pre[0][0].shape[0] == n:
-            # a recent dense block (its own row scales) as the preconditioner of this one
-            lu_d, rs_d = pre
-            remap = rs_d / rs[:n]
-
-            def block(r):
-                return sla.lu_solve(lu_d, r * (remap[:, None] if r.ndim == 2 else remap), check_finite=False)
-        else:
-            lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
-            if info != 0:
-                return None
-
-            def block(r):
-                if r.ndim == 2:
-                    return np.column_stack([lapack.dgbtrs(lu, q, q, r[:, c], piv)[0] for c in range(r.shape[1])])
-                return lapack.dgbtrs(lu, q, q, r, piv)[0]
-        Y = block(C)
+        lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
+        if info != 0:
+            return None
+        Y = np.empty((n, k + 1))
+        for c in range(k + 1):
+            Y[:, c], _ = lapack.dgbtrs(lu, q, q, C[:, c], piv)
         S = E - D @ Y
         try:
             Slu = sla.lu_factor(S, check_finite=False)
@@ -916,7 +876,7 @@ class _Solver:
         self.n_factor += 1
 
         def psolve(r):
-            y1 = block(r[:n])
+            y1, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
             s = sla.lu_solve(Slu, r[n:] - D @ y1, check_finite=False)
             return np.concatenate([y1 - Y @ s, s])
 
@@ -938,13 +898,6 @@ class _Solver:
         d, its, ok = _gmres(mv, psolve, rhs * rs, rtol, KRYLOV_NEWTON_MAX, KRYLOV_RESTARTS)
         self.n_gmres += its
         self.n_fft += its
-        # Newton steps alternate: a dense block LU (exact), then GMRES preconditioned by it. Measured
-        # at N = 1024, Rq 0.66 um: 33 ms a Newton iteration; refactorising only after GMRES took more
-        # than 20 iterations: 47 ms (its failures cost splits); dense LU every iteration: 38 ms; the
-        # banded preconditioner alone failed in 44 % of the Newton steps (dense fallback): 150 ms
-        self.fb_refresh = True
-        if DEBUG:
-            print(f"   gmres {its} ok {ok} dense_pre {pre is not None and pre[0] is not None} k {k}")
         return (d, rs) if ok else None
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
@@ -1141,8 +1094,7 @@ def _film_weight(F: _Fields) -> np.ndarray:
     a smoothstep from 0 at h_c to 1 at (1 + FRICTION_BLEND_WIDTH) h_c (Fischer-Burmeister)."""
     if F.open is None:
         return (~F.contact).astype(float)
-    t = np.clip((F.h - CONTACT_FILM_M) / (FRICTION_BLEND_WIDTH * CONTACT_FILM_M), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    return _smoothstep(F.h, FRICTION_BLEND_WIDTH * CONTACT_FILM_M)[0]
 
 
 def _forces(p, F: _Fields, st: _Step, u1k: float, u2k: float, grid: Grid, lb: _Lub, face: float, form: str):

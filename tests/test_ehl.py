@@ -495,8 +495,9 @@ def test_rough_ehl_outputs_change_in_proportion_to_the_load(fb_runs):
         assert 8.0 < d2 / d1 < 12.0, (name, d1, d2)
 
 
-def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
-    # a state from inside a rough engagement (step 20 of the window, with asperity contacts)
+def step20_state(monkeypatch):
+    """The solver and the state handed to step 20 of the rough window fb_window() (the previous
+    solution under the moved roughness: asperities interpenetrate, gap-branch nodes take part)."""
     seen = {}
     orig = ehl._Solver.solve_fb
 
@@ -506,6 +507,13 @@ def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
         return orig(self, p, h0, st, where, max_iter, krylov, theta)
     monkeypatch.setattr(ehl._Solver, "solve_fb", spy)
     fb_window()
+    monkeypatch.undo()
+    return seen
+
+
+def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
+    # a state from inside a rough engagement (step 20 of the window, with asperity contacts)
+    seen = step20_state(monkeypatch)
     S, st, n = seen["solver"], seen["st"], seen["n"]
     # the step's first Newton iterate: the previous solution under the moved roughness (asperities
     # interpenetrate, so gap-branch nodes take part), the fill fractions perturbed off 1
@@ -537,34 +545,13 @@ def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
     # and the Krylov solve of the same step agrees (GMRES to 1e-7 of the scaled residual; measured
     # 4e-5 relative in dp, asserted 1e-3)
     S.last_step = 1e-6
-    S.fb_pre, S.fb_refresh = None, False
     dpk, dthk, dh0k = S._fb_step(p, F, r0, da, db, gap, st, True)
     assert np.max(np.abs(dpk - dp)) <= 1e-3 * np.max(np.abs(dp))
-    # a refresh (the Krylov path's dense step): the LU of the n x n block and the Schur complement of
-    # the bordering is exact (measured 1.1e-12 relative, asserted 1e-9) and is kept as the preconditioner
-    S.fb_refresh = True
-    dpb, dthb, dh0b = S._fb_step(p, F, r0, da, db, gap, st, True)
-    assert S.fb_pre is not None and S.fb_pre[0] is not None and not S.fb_refresh
-    assert np.max(np.abs(dpb - dp)) <= 1e-9 * np.max(np.abs(dp))
-    assert abs(dh0b - dh0) <= 1e-9 * abs(dh0)
-    # GMRES preconditioned by that block (the next Newton step's path) solves the same step (here the
-    # block is exact: measured 8e-13; the stale block of a later Newton step is what GMRES is for)
-    dpg, dthg, dh0g = S._fb_step(p, F, r0, da, db, gap, st, True)
-    assert S.fb_refresh                    # it took GMRES iterations: the next step refactorises
-    assert np.max(np.abs(dpg - dp)) <= 1e-3 * np.max(np.abs(dp))
 
 
 def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution(monkeypatch):
     # the previous solution under the moved roughness of step 20 (the predictor's input)
-    seen = {}
-    orig = ehl._Solver.solve_fb
-
-    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None):
-        if where.startswith("time step 20 ") and "n" not in seen:
-            seen.update(solver=self, p=p.copy(), h0=h0, theta=theta.copy(), st=st, n=p.shape[0])
-        return orig(self, p, h0, st, where, max_iter, krylov, theta)
-    monkeypatch.setattr(ehl._Solver, "solve_fb", spy)
-    fb_window()
+    seen = step20_state(monkeypatch)
     S, st, p, h0 = seen["solver"], seen["st"], seen["p"], seen["h0"]
     h_of = lambda q: h0 + S.grid.x**2 / (2 * st.req) + S.grid.deflect(q) - st.rough  # noqa: E731
     hc = ehl.CONTACT_FILM_M
@@ -582,7 +569,7 @@ def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution(monkeyp
     sols = {}
     for flag in (False, True):
         monkeypatch.setattr(ehl, "FB_PREDICT", flag)
-        sols[flag] = orig(S, p.copy(), h0, st, "check", None, False, seen["theta"].copy())
+        sols[flag] = S.solve_fb(p.copy(), h0, st, "check", None, False, seen["theta"].copy())
     (pa, h0a, Fa, ita, *_), (pb, h0b, Fb, itb, *_) = sols[False], sols[True]
     assert np.max(np.abs(pa - pb)) <= 1e-6 * pa.max() and abs(h0a - h0b) <= 1e-6 * abs(h0a)
     assert itb <= ita
