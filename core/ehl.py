@@ -700,10 +700,7 @@ class _Solver:
         if krylov and sol is None:
             self.n_fallback += 1          # GMRES failed: this step by dense LU
         if sol is None:
-            J = np.empty((m, m))
-            rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, dx / st.w, ps, hs, hc, J)
-            d = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), rhs * rs, check_finite=False)
-            self.n_factor += 1
+            d, rs = self._fb_dense(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
         else:
             d, rs = sol
         t = d[:n]
@@ -715,6 +712,44 @@ class _Solver:
         # merit weights: the rows' scales (Reynolds, load) and 1 for phi
         self.row_scale = np.concatenate([rs[:n], np.ones(n), rs[-1:]])
         return dp, dth, d[-1] * hs
+
+    def _fb_dense(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st: _Step, rhs):
+        """The system of _fb_step by dense LU, with the nodes cavitated at p = 0 (b1 = 0, about half the
+        grid in a rough contact: the outlet and the pockets between asperities) eliminated first.
+        Their t columns have no elastic (dense) part, only A_theta a1 at rows j and j + 1: in a run of
+        such nodes the rows are a lower bidiagonal system in its t (the fill fraction transported
+        through the run), solved for every other unknown and substituted into the row after the run.
+        Exact (the same Newton step as the full LU, not an approximation); the LU shrinks to the
+        n - |S| + k + 1 remaining unknowns (measured: N = 1024, Rq 0.66: 1045 -> about 500)."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ps, hs, hc = self.p_scale, self.h_scale, FB_GAP_SCALE * CONTACT_FILM_M
+        k = G.shape[0]
+        m = n + k + 1
+        drop = (b1 == 0.0) & (a1 > 0.5) & (tdiag != 0.0)
+        drop[0] = drop[-1] = False
+        S = np.nonzero(drop)[0]
+        keep = np.nonzero(~drop)[0]
+        col_of = np.full(n, -1, dtype=np.int64)
+        col_of[keep] = np.arange(keep.size)
+        mr = keep.size + k + 1
+        J = np.empty((m, mr))
+        sdiag, ssub = np.empty(n), np.empty(n)
+        rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx / st.w, ps, hs, hc,
+                              J, sdiag, ssub)
+        b = rhs * rs
+        self.n_factor += 1
+        if S.size == 0:
+            x = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), b, check_finite=False)
+            return x, rs
+        # rows of S: L t_S + J[S] x = b[S], L lower bidiagonal (sub-diagonal inside a run only)
+        kern.eliminate_runs(J, b, S, sdiag, ssub)
+        rows = np.concatenate([keep, np.arange(n, m)])
+        x = sla.lu_solve(sla.lu_factor(J[rows], overwrite_a=True, check_finite=False), b[rows], check_finite=False)
+        d = np.empty(m)
+        d[keep] = x[:keep.size]
+        d[n:] = x[keep.size:]
+        d[S] = b[S] - J[S] @ x
+        return d, rs
 
     def solve_fb(self, p, h0, st: _Step, where: str, max_iter: int | None = None, krylov: bool | None = None,
                  theta=None):

@@ -127,59 +127,111 @@ def band_apply(a, x):
 
 
 @nb.njit(cache=True)
-def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, dx_over_w, p_scale, h_scale, gap_scale, out):
+def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w, p_scale, h_scale, gap_scale,
+                out, sdiag, ssub):
     """Row-scaled Jacobian of the Fischer-Burmeister Newton step (core.ehl._Solver._fb_step) in the
     unknowns (t, dtheta of the gap-branch nodes G, dh0 / h_s), m = n + k + 1:
       Reynolds rows: p_s (A_p + A_h K) D_b1 + A_theta D_a1 (t), A_theta columns of G, h_s A_h 1;
       phi rows of G: (da / gap_scale) p_s K[G] D_b1, -db, da h_s / gap_scale;
       load row: p_s dx / w b1.
-    Returns the row scales (1 / largest magnitude of each row)."""
+    col_of[j] is the column of t_j in out (m x m_r), or -1 for a node whose column has no dense part
+    (b1 = 0: cavitated at p = 0): its two entries, A_theta a1 at rows j and j + 1, go to sdiag[j] and
+    ssub[j] (scaled with their rows). Returns the row scales (1 / largest magnitude of each row)."""
     n = kern.shape[0]
     k = G.shape[0]
     m = n + k + 1
+    mr = out.shape[1]
+    nd = mr - k - 1
     rs = np.empty(m)
     for i in range(m):
-        for j in range(m):
+        for j in range(mr):
             out[i, j] = 0.0
     for i in range(n):
-        a0, a1_, a2 = ah[0, i], ah[1, i], ah[2, i]
-        for j in range(n):
-            v = a1_ * kern[abs(i - j)]
-            if i > 0:
-                v += a0 * kern[abs(i - 1 - j)]
-            if i < n - 1:
-                v += a2 * kern[abs(i + 1 - j)]
-            if j == i:
-                v += ap[1, i]
-            elif j == i - 1:
-                v += ap[0, i]
-            elif j == i + 1:
-                v += ap[2, i]
-            out[i, j] = p_scale * v * b1[j]
-        out[i, i] += tdiag[i] * a1[i]
+        sdiag[i] = 0.0
+        ssub[i] = 0.0
+    keep = np.empty(nd, dtype=np.int64)
+    for j in range(n):
+        if col_of[j] >= 0:
+            keep[col_of[j]] = j
+    for i in range(n):
+        a0 = ah[0, i] if i > 0 else 0.0
+        a1_ = ah[1, i]
+        a2 = ah[2, i] if i < n - 1 else 0.0
+        im, ip = max(i - 1, 0), min(i + 1, n - 1)
+        for c in range(nd):
+            j = keep[c]
+            v = a0 * kern[abs(im - j)] + a1_ * kern[abs(i - j)] + a2 * kern[abs(ip - j)]
+            out[i, c] = p_scale * v * b1[j]
+        for o in range(3):
+            j = i - 1 + o
+            if 0 <= j < n and col_of[j] >= 0:
+                out[i, col_of[j]] += p_scale * ap[o, i] * b1[j]
+        if col_of[i] >= 0:
+            out[i, col_of[i]] += tdiag[i] * a1[i]
+        else:
+            sdiag[i] = tdiag[i] * a1[i]
         if i > 0:
-            out[i, i - 1] += tsub[i] * a1[i - 1]
-        out[i, m - 1] = (a0 + a1_ + a2) * h_scale
+            if col_of[i - 1] >= 0:
+                out[i, col_of[i - 1]] += tsub[i] * a1[i - 1]
+            else:
+                ssub[i - 1] = tsub[i] * a1[i - 1]
+        out[i, mr - 1] = (ah[0, i] + ah[1, i] + ah[2, i]) * h_scale
     for r in range(k):
         g = G[r]
-        out[g, n + r] = tdiag[g]
+        out[g, nd + r] = tdiag[g]
         if g + 1 < n:
-            out[g + 1, n + r] = tsub[g + 1]
+            out[g + 1, nd + r] = tsub[g + 1]
         c = da[g] / gap_scale * p_scale
         for j in range(n):
-            out[n + r, j] = c * kern[abs(g - j)] * b1[j]
-        out[n + r, n + r] = -db[g]
-        out[n + r, m - 1] = da[g] * h_scale / gap_scale
+            if col_of[j] >= 0:
+                out[n + r, col_of[j]] = c * kern[abs(g - j)] * b1[j]
+        out[n + r, nd + r] = -db[g]
+        out[n + r, mr - 1] = da[g] * h_scale / gap_scale
     for j in range(n):
-        out[m - 1, j] = dx_over_w * p_scale * b1[j]
+        if col_of[j] >= 0:
+            out[m - 1, col_of[j]] = dx_over_w * p_scale * b1[j]
     for i in range(m):
         big = 0.0
-        for j in range(m):
+        for j in range(mr):
             a = abs(out[i, j])
             if a > big:
                 big = a
+        if i < n:
+            big = max(big, abs(sdiag[i]))
+            if i > 0:
+                big = max(big, abs(ssub[i - 1]))
         s = 1.0 / big if big > 0 else 1.0
         rs[i] = s
-        for j in range(m):
+        for j in range(mr):
             out[i, j] *= s
+        if i < n:
+            sdiag[i] *= s
+            if i > 0:
+                ssub[i - 1] *= s
     return rs
+
+
+@nb.njit(cache=True)
+def eliminate_runs(J, b, S, sdiag, ssub):
+    """In place, for core.ehl._Solver._fb_dense: rows S of [J | b] become those of L^-1 [J_S | b_S]
+    (L lower bidiagonal: sdiag on the diagonal, ssub between consecutive nodes of S), and the row
+    after each run of S loses its ssub entry by substituting the run's last t."""
+    ns = S.shape[0]
+    mr = J.shape[1]
+    n = sdiag.shape[0]
+    for q in range(ns):
+        i = S[q]
+        if q > 0 and S[q - 1] == i - 1:
+            c = ssub[i - 1]
+            for j in range(mr):
+                J[i, j] -= c * J[i - 1, j]
+            b[i] -= c * b[i - 1]
+        d = sdiag[i]
+        for j in range(mr):
+            J[i, j] /= d
+        b[i] /= d
+        if (q == ns - 1 or S[q + 1] != i + 1) and i + 1 < n:
+            c = ssub[i]
+            for j in range(mr):
+                J[i + 1, j] -= c * J[i, j]
+            b[i + 1] -= c * b[i]

@@ -539,6 +539,8 @@ def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
     d = np.linalg.solve(J * rs[:, None], -r0 * rs)
     dp, dth, dh0 = S._fb_step(p, F, r0, da, db, gap, st, False)
     assert gap[1:-1].any()                           # gap-branch nodes are part of the check
+    # and so are the nodes cavitated at p = 0 that _fb_dense eliminates before its LU
+    assert np.count_nonzero(~gap[1:-1] & (p[1:-1] == 0.0) & (th[1:-1] < 1.0)) > n // 10
     assert np.max(np.abs(dp - d[:n] * S.p_scale)) <= 1e-9 * np.max(np.abs(dp))
     assert np.max(np.abs(dth - d[n:2 * n])) <= 1e-9 * np.max(np.abs(dth))
     assert abs(dh0 - d[-1] * S.h_scale) <= 1e-9 * abs(dh0)

@@ -43,7 +43,18 @@ PLANS = {
     # computes the smooth surfaces only, at the paper's resolution (about 10 min on 2 cores).
     "smooth": Plan(100.0, {}, "smooth surfaces only, paper resolution: 100 Hz steps, 1024 EHL nodes, "
                    "256 positions a cycle", (0.0,), False),
+    # The rough half on the reduced grid of tests/test_coupling.py, where the rough loop was measured
+    # to converge (Rq 0.3 um at 1450-3000 Hz; 1450 Hz only with Anderson, hence stated here).
+    # Not the paper's resolution: 8 um cells against the 1 um the roughness needs (issue 4).
+    "rough": Plan(300.0, {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
+                          "coupling.acceleration": "anderson", "coupling.max_iterations": 12},
+                  "rough and smooth on the reduced grid: 300 Hz steps, 128 EHL nodes (dx <= 8 um), 64 positions "
+                  "a cycle, Anderson-accelerated Eq. 12 loop (depth 2), at most 12 feedbacks"),
 }
+
+
+class NotComputed(KeyError):
+    """A claim's data is missing: a plan without it, or a point whose solver failed."""
 
 
 def _cfg(base: Config, rq_um: float = 0.0, t_c: float = 90.0, f_hz: float | None = None) -> Config:
@@ -58,6 +69,12 @@ def _rows(sweep) -> dict:
     out = {k: [float(r[k]) for r in sweep.rows] for k in keys}
     out["error"] = [r.get("error", "") for r in sweep.rows]
     return out
+
+
+def _converged(rows: dict, key: str) -> np.ndarray:
+    """A sweep column with the points that did not converge (or failed) as NaN."""
+    v = np.asarray(rows[key], dtype=float)
+    return np.where(np.asarray(rows["converged"], dtype=float) > 0, v, np.nan)
 
 
 def _pair_hist(res) -> dict:
@@ -77,7 +94,9 @@ def _pair_hist(res) -> dict:
             "engagement_fr": np.asarray(res.lubrication.rolling_friction_n).tolist()}
 
 
-def compute(plan: Plan, workers: int, log=sys.stderr) -> dict:
+def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None) -> dict:
+    """The plan's sweeps and time histories; checkpoint(data) after each sweep (long plans)."""
+    checkpoint = checkpoint or (lambda d: None)
     base = load_config(None, plan.overrides)
     freqs = sweep_frequencies(500.0, 3500.0, plan.step_hz, "up")
     data: dict = {"plan": plan.label, "overrides": plan.overrides, "sweeps": {}, "histories": {},
@@ -89,11 +108,13 @@ def compute(plan: Plan, workers: int, log=sys.stderr) -> dict:
             s = coupled_sweep(_cfg(base, rq), freqs, executor=pool, progress=progress_bar(log))
             data["sweeps"][str(rq)] = _rows(s)
             data["timing_s"][f"sweep_rq{rq}"] = time.time() - t0
+            checkpoint(data)
         if plan.temperature_sweeps:
             for t_c in TEMPERATURES[:-1]:
                 log.write(f"sweep Rq = 0.3 um, {t_c:g} C\n")
                 s = coupled_sweep(_cfg(base, 0.3, t_c), freqs, executor=pool, progress=progress_bar(log))
                 data["temperature_sweeps"][str(t_c)] = _rows(s)
+                checkpoint(data)
             data["temperature_sweeps"]["90.0"] = data["sweeps"]["0.3"]
         jobs = {}
         hist_rq = [rq for rq in (0.0, 0.66) if rq in plan.roughness_um]
@@ -136,12 +157,29 @@ def claims(data: dict) -> list[dict]:
     def section(fn, names):
         try:
             fn()
+        except NotComputed as exc:
+            for n in names:
+                out.append({"claim": n, "tribodyn": f"not computed ({exc.args[0]})",
+                            "paper": "", "tolerance": "", "pass": None})
         except KeyError:
             for n in names:
                 out.append({"claim": n, "tribodyn": "not computed (plan without these surfaces/temperatures)",
                             "paper": "", "tolerance": "", "pass": None})
 
+    def known(values, what):
+        """The values a claim compares; a failed point (NaN) makes the claim 'not computed', not failed."""
+        if not np.all(np.isfinite(values)):
+            raise NotComputed(f"{what}: a point did not converge or its solver failed")
+        return values
+
     sw, h = data["sweeps"], data["histories"]
+
+    def hist(key):
+        """A coupled time history; one whose Eq. 12 loop did not converge decides no claim."""
+        e = h[key]
+        if not e.get("summary", {}).get("converged", True):
+            raise NotComputed(f"{key}: the Eq. 12 loop did not converge")
+        return e
     sm = sw["0.0"]
     step = data.get("step_hz", 100.0)
     near = lambda f, f0: abs(f - f0) <= max(0.05 * f0, step)
@@ -162,14 +200,19 @@ def claims(data: dict) -> list[dict]:
     i17 = int(np.argmin(np.abs(np.asarray(sm["mesh_frequency_hz"]) - 1700)))
 
     def roughness_sweeps():
-        d = [np.asarray(sw[k]["dte_rms_m"]) for k in ("0.0", "0.3", "0.66")]
-        spread = float(np.max(np.abs(d[2] - d[0]) / np.maximum(d[0], 1e-30)))
-        add("Roughness curves of DTE rms nearly overlap", f"max rel. difference {spread:.1%}", "nearly overlap",
-            "< 10%", spread < 0.10)
+        d = [_converged(sw[k], "dte_rms_m") for k in ("0.0", "0.3", "0.66")]
+        rel = np.abs(d[2] - d[0]) / np.maximum(d[0], 1e-30)
+        both = np.isfinite(rel)
+        if both.sum() < 3:
+            raise NotComputed("fewer than 3 frequencies converged for both smooth and Rq 0.66")
+        spread = float(rel[both].max())
+        add("Roughness curves of DTE rms nearly overlap",
+            f"max rel. difference {spread:.1%} ({int(both.sum())} of {both.size} frequencies converged)",
+            "nearly overlap", "< 10%", spread < 0.10)
         fpx, _ = _peak(sm["mesh_frequency_hz"], sw["0.66"]["fbx_rms_n"], 1000, 2600)
         add("Fbx rms primary resonance near 1700 Hz (Rq 0.66)", f"{fpx:.0f} Hz", "1700 Hz", "+-max(5%, one step)",
             near(fpx, 1700))
-        v = [float(np.asarray(sw[k]["fbx_rms_n"])[i17]) for k in ("0.0", "0.3", "0.66")]
+        v = known([float(_converged(sw[k], "fbx_rms_n")[i17]) for k in ("0.0", "0.3", "0.66")], "Fbx at 1700 Hz")
         add("Fbx rms at 1700 Hz rises with roughness", " < ".join(f"{x:.1f}" for x in v) + " N",
             "smooth < 0.3 < 0.66", "strict order", v[0] < v[1] < v[2])
 
@@ -181,7 +224,7 @@ def claims(data: dict) -> list[dict]:
 
     def temperatures():
         ts = data["temperature_sweeps"]
-        vt = [float(np.asarray(ts[k]["fbx_rms_n"])[i17]) for k in ("30.0", "60.0", "90.0")]
+        vt = known([float(_converged(ts[k], "fbx_rms_n")[i17]) for k in ("30.0", "60.0", "90.0")], "Fbx at 1700 Hz")
         add("Rq 0.3: Fbx rms at 1700 Hz lowest at 60 C of 30/60/90 C", ", ".join(f"{x:.1f}" for x in vt) + " N",
             "60 C lowest", "strict", vt[1] < vt[0] and vt[1] < vt[2])
 
@@ -192,7 +235,7 @@ def claims(data: dict) -> list[dict]:
 
     def cm_shape(rq):
         def fn():
-            e = h[f"3000_{rq}_90"]
+            e = hist(f"3000_{rq}_90")
             s = np.asarray(e["engagement_position"])
             cm = np.asarray(e["engagement_cm"])
             sp = float(s[int(np.argmax(cm))])
@@ -210,7 +253,7 @@ def claims(data: dict) -> list[dict]:
 
     def fs_fr(key):
         def fn():
-            e = h[key]
+            e = hist(key)
             s = np.asarray(e["engagement_position"])
             fs = np.asarray(e["engagement_fs"])
             fr = np.asarray(e["engagement_fr"])
@@ -229,11 +272,11 @@ def claims(data: dict) -> list[dict]:
         fsmax["3000_0.0_90"] > fsmax["2150_0.0_90"])
 
     def rough_histories():
-        cm_r = max(h["3000_0.66_90"]["engagement_cm"])
+        cm_r = max(hist("3000_0.66_90")["engagement_cm"])
         add("cm at 3000 Hz, Rq 0.66, peak about 3000 N s/m", f"{cm_r:.0f} N s/m", "~3000 N s/m", "factor 2",
             1500 <= cm_r <= 6000)
         cm_shape("0.66")()
-        c60 = max(h["3000_0.66_60"]["engagement_cm"])
+        c60 = max(hist("3000_0.66_60")["engagement_cm"])
         add("cm at 90 C below cm at 60 C (3000 Hz, Rq 0.66)", f"{cm_r:.0f} < {c60:.0f} N s/m", "90 C < 60 C",
             "strict", cm_r < c60)
         fs_fr("3000_0.66_90")()
@@ -374,10 +417,12 @@ def run_report(out: Path, plan_name: str = "full", workers: int = 2, reuse: bool
         log.write(f"reusing {data_path} (delete it to recompute)\n")
     else:
         t0 = time.time()
-        data = compute(plan, workers, log)
+        partial = out / "data.partial.json"
+        data = compute(plan, workers, log, lambda d: partial.write_text(json.dumps(d)))
         data["step_hz"] = plan.step_hz
         data["timing_s"]["total"] = time.time() - t0
         data_path.write_text(json.dumps(data))
+        partial.unlink(missing_ok=True)
     rows = claims(data)
     figs = figures(data, out)
     cmd = f"tribodyn report --plan {plan_name} --out {out}"

@@ -1,4 +1,4 @@
-"""`tribodyn report [--plan full|quick] [--out DIR]`: paper Figs 5-12 and the DESIGN §2 table."""
+"""`tribodyn report [--plan full|quick|smooth|rough] [--out DIR]`: paper Figs 5-12 and the DESIGN §2 table."""
 from __future__ import annotations
 
 import os
@@ -17,7 +17,7 @@ def run(args):
 
 def register(sub):
     p = sub.add_parser("report", help="reproduce the paper's figures and check its claims")
-    p.add_argument("--plan", choices=["full", "quick", "smooth"], default="full",
+    p.add_argument("--plan", choices=["full", "quick", "smooth", "rough"], default="full",
                    help="full: paper resolution, all surfaces; quick: coarse; smooth: smooth surfaces only")
     p.add_argument("--out", default="docs/report", metavar="DIR")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
