@@ -135,6 +135,8 @@ FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
+FB_ADAPT_TRIES = 20              # linear_solver "auto", Fischer-Burmeister: after this many Krylov Newton steps ...
+FB_ADAPT_FAILS = 0.1             # ... more than this fraction of GMRES failures switches to dense LU
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
 
@@ -507,11 +509,14 @@ class _Solver:
                  complementarity: str = "active_set"):
         self.grid, self.lb = grid, lb
         self.complementarity = complementarity
+        # Fischer-Burmeister, "auto": Krylov first, dense LU for the rest of the engagement once GMRES
+        # fails often (measured, 20-step windows: N = 746, Rq 0.3 um Krylov 119 vs dense 171 ms a step;
+        # N = 1024, Rq 0.66 um GMRES fails in most Newton steps, Krylov 1375 vs dense 250-290 ms)
+        self.fb_adaptive = linear_solver == "auto" and complementarity == "fischer_burmeister" \
+            and grid.n > KRYLOV_NEWTON_MIN_N
+        self.fb_krylov_tries = self.fb_krylov_fails = 0
         if linear_solver == "auto":
-            # Fischer-Burmeister: dense LU at every size (measured at N = 1024, Rq 0.66 um, a 17-step
-            # window: 605 ms a step; the banded-preconditioned Krylov step failed in 44 % of the Newton
-            # steps there, 1238 ms a step. At N = 746, Rq 0.3 um Krylov was faster: 104 vs 245 ms)
-            krylov = grid.n > KRYLOV_NEWTON_MIN_N and complementarity != "fischer_burmeister"
+            krylov = grid.n > KRYLOV_NEWTON_MIN_N
             linear_solver = "krylov" if krylov else "dense"
         self.krylov_newton = linear_solver == "krylov"
         self.n_gmres = 0
@@ -699,6 +704,12 @@ class _Solver:
         sol = self._fb_krylov(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs) if krylov else None
         if krylov and sol is None:
             self.n_fallback += 1          # GMRES failed: this step by dense LU
+        if krylov and self.fb_adaptive:
+            self.fb_krylov_tries += 1
+            self.fb_krylov_fails += sol is None
+            if self.fb_krylov_tries >= FB_ADAPT_TRIES and self.fb_krylov_fails > FB_ADAPT_FAILS * self.fb_krylov_tries:
+                self.krylov_newton = False    # from the next step on
+                self.fb_adaptive = False
         if sol is None:
             d, rs = self._fb_dense(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
         else:
