@@ -135,6 +135,7 @@ FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
+FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
 FB_ADAPT_TRIES = 20              # linear_solver "auto", Fischer-Burmeister: after this many Krylov Newton steps ...
 FB_ADAPT_FAILS = 0.1             # ... more than this fraction of GMRES failures switches to dense LU
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
@@ -284,6 +285,14 @@ def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray | None, thet
         # asperity contact does not pass lubricant through itself (the arithmetic face mean alone would)
         F.open, F.dopen = _smoothstep(h, OPEN_WIDTH * CONTACT_FILM_M)
     return F
+
+
+def _transport(a, nodes: float):
+    """a carried downstream by `nodes` grid nodes (linear interpolation; the inlet end value held)."""
+    if nodes == 0.0:
+        return a.copy()
+    i = np.arange(a.shape[0], dtype=float)
+    return np.interp(i - nodes, i, a)
 
 
 def _smoothstep(h, width):
@@ -730,13 +739,14 @@ class _Solver:
         Their t columns have no elastic (dense) part, only A_theta a1 at rows j and j + 1: in a run of
         such nodes the rows are a lower bidiagonal system in its t (the fill fraction transported
         through the run), solved for every other unknown and substituted into the row after the run.
-        Exact (the same Newton step as the full LU, not an approximation); the LU shrinks to the
-        n - |S| + k + 1 remaining unknowns (measured: N = 1024, Rq 0.66: 1045 -> about 500)."""
+        The dense part dropped is b1 <= FB_ELIMINATE_B1 (1e-12) of a column's, so the step is the full
+        LU's to round-off; the LU shrinks to the n - |S| + k + 1 remaining unknowns (measured: N = 1024,
+        Rq 0.66 um: 1045 -> about 500)."""
         grid, n, dx = self.grid, self.grid.n, self.grid.dx
         ps, hs, hc = self.p_scale, self.h_scale, FB_GAP_SCALE * CONTACT_FILM_M
         k = G.shape[0]
         m = n + k + 1
-        drop = (b1 == 0.0) & (a1 > 0.5) & (tdiag != 0.0)
+        drop = (b1 <= FB_ELIMINATE_B1) & (a1 > 0.5) & (tdiag != 0.0)
         drop[0] = drop[-1] = False
         S = np.nonzero(drop)[0]
         keep = np.nonzero(~drop)[0]
@@ -763,7 +773,7 @@ class _Solver:
         return d, rs
 
     def solve_fb(self, p, h0, st: _Step, where: str, max_iter: int | None = None, krylov: bool | None = None,
-                 theta=None):
+                 theta=None, travel_nodes: float = 0.0):
         """Newton for one step with mass-conserving (JFO) cavitation and asperity contact as one
         complementarity (complementarity "fischer_burmeister"). Unknowns: p, the fill fraction theta
         of every node and h0. Rows: Reynolds with the mass rho theta h; for every node
@@ -784,8 +794,14 @@ class _Solver:
             # the predicted start first; if Newton fails from it, the previous state itself (measured:
             # one step of a 1450 Hz engagement failed every split from the predicted start, and
             # converged unsplit from the plain one, on the same solution as its neighbours' runs)
+            # the previous state carried with the rolling speed first: the roughness features and their
+            # pressure move with the surfaces (measured, N = 1024, Rq 0.66 um, 20-step windows: 17.2 ->
+            # 10.5 Newton iterations a step at the pitch point, 17.7 -> 12.3 near the SAP, same solution)
+            pt, tt = _transport(p, travel_nodes), _transport(theta, travel_nodes)
+            pt[0] = pt[-1] = 0.0
+            tt[0] = tt[-1] = 1.0
             try:
-                return self._fb_newton(self._close_gaps(p, h0, st), h0, theta, st, where, max_iter, krylov)
+                return self._fb_newton(self._close_gaps(pt, h0, st), h0, tt, st, where, max_iter, krylov)
             except ConvergenceError:
                 self.n_predict_retry += 1
         return self._fb_newton(p, h0, theta, st, where, max_iter, krylov)
@@ -947,12 +963,14 @@ class _Solver:
         return (d, rs) if ok else None
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
-              cav=None, krylov: bool | None = None, method: str | None = None, theta=None):
+              cav=None, krylov: bool | None = None, method: str | None = None, theta=None,
+              travel_nodes: float = 0.0):
         """Newton for one step; krylov chooses the linear solver (None: the solver's own choice),
         method the complementarity (None: the solver's). "fischer_burmeister": solve_fb (cav is not
-        used; theta, the fill fractions of the state p belongs to, is the first guess)."""
+        used; theta, the fill fractions of the state p belongs to, is the first guess; travel_nodes,
+        the rolling travel over the step in nodes, moves that guess with the surfaces)."""
         if (method or self.complementarity) == "fischer_burmeister":
-            return self.solve_fb(p, h0, st, where, max_iter, krylov, theta)
+            return self.solve_fb(p, h0, st, where, max_iter, krylov, theta, travel_nodes)
         krylov = self.krylov_newton if krylov is None else krylov
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
@@ -1372,6 +1390,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         # the semi-smooth iteration is path-dependent at asperity contacts: a step that fails with
         # every split is retried with the other linear solver (a different path to the same equations)
         home = solver.krylov_newton
+        travel = 0.5 * (X1[k] - X1[k - 1] + X2[k] - X2[k - 1]) / grid.dx     # mean surface travel, in nodes
         for krylov in (home, not home):
             for depth in range(MAX_SPLIT + 1):
                 nsub = 2**depth
@@ -1386,7 +1405,8 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                             rough_at(X1[k - 1] + a * (X1[k] - X1[k - 1]), X2[k - 1] + a * (X2[k] - X2[k - 1])),
                             nsub / dt, mm)   # substeps: backward Euler
                         wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
-                        pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc, krylov=krylov, theta=tt)
+                        pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc, krylov=krylov, theta=tt,
+                                                                  travel_nodes=travel / nsub)
                         mm, cc, tt = F.carry, F.cav, F.theta
                         its_tot += its
                     if nsub > 1 and POLISH_SPLITS:

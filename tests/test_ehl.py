@@ -501,10 +501,10 @@ def step20_state(monkeypatch):
     seen = {}
     orig = ehl._Solver.solve_fb
 
-    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None):
+    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None, travel_nodes=0.0):
         if where.startswith("time step 20 ") and "n" not in seen:
-            seen.update(solver=self, p=p.copy(), h0=h0, theta=theta.copy(), st=st, n=p.shape[0])
-        return orig(self, p, h0, st, where, max_iter, krylov, theta)
+            seen.update(solver=self, p=p.copy(), h0=h0, theta=theta.copy(), st=st, n=p.shape[0], travel=travel_nodes)
+        return orig(self, p, h0, st, where, max_iter, krylov, theta, travel_nodes)
     monkeypatch.setattr(ehl._Solver, "solve_fb", spy)
     fb_window()
     monkeypatch.undo()
@@ -540,7 +540,7 @@ def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
     dp, dth, dh0 = S._fb_step(p, F, r0, da, db, gap, st, False)
     assert gap[1:-1].any()                           # gap-branch nodes are part of the check
     # and so are the nodes cavitated at p = 0 that _fb_dense eliminates before its LU
-    assert np.count_nonzero(~gap[1:-1] & (p[1:-1] == 0.0) & (th[1:-1] < 1.0)) > n // 10
+    assert np.count_nonzero(~gap[1:-1] & (db[1:-1] <= ehl.FB_ELIMINATE_B1)) > n // 10
     assert np.max(np.abs(dp - d[:n] * S.p_scale)) <= 1e-9 * np.max(np.abs(dp))
     assert np.max(np.abs(dth - d[n:2 * n])) <= 1e-9 * np.max(np.abs(dth))
     assert abs(dh0 - d[-1] * S.h_scale) <= 1e-9 * abs(dh0)
