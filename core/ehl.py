@@ -524,6 +524,7 @@ class _Solver:
         self.fb_adaptive = linear_solver == "auto" and complementarity == "fischer_burmeister" \
             and grid.n > KRYLOV_NEWTON_MIN_N
         self.fb_krylov_tries = self.fb_krylov_fails = 0
+        self.fb_switch = None            # (GMRES failures, Krylov steps) when "auto" switched to dense LU
         if linear_solver == "auto":
             krylov = grid.n > KRYLOV_NEWTON_MIN_N
             linear_solver = "krylov" if krylov else "dense"
@@ -719,6 +720,7 @@ class _Solver:
             if self.fb_krylov_tries >= FB_ADAPT_TRIES and self.fb_krylov_fails > FB_ADAPT_FAILS * self.fb_krylov_tries:
                 self.krylov_newton = False    # from the next step on
                 self.fb_adaptive = False
+                self.fb_switch = (self.fb_krylov_fails, self.fb_krylov_tries)
         if sol is None:
             d, rs = self._fb_dense(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
         else:
@@ -1514,6 +1516,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     if switched:
         notes.append(f"{len(switched)} time steps (first: {switched[0]}) failed with every split of the "
                      f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")
+    if solver.fb_switch:
+        notes.append("linear_solver auto: the Krylov Newton steps failed in {} of the first {}; dense LU for the "
+                     "rest of the engagement".format(*solver.fb_switch))
     s = kin.engagement_position[0] + (t - t[0]) * kin.mesh_frequency_hz
     return EngagementResult(
         time_s=t, engagement_position=s, sliding_friction_n=out["fs"], rolling_friction_n=out["fr"],

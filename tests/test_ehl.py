@@ -567,7 +567,7 @@ def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution(monkeyp
     raised = q > p
     assert raised.any() and np.allclose(after[raised], hc, rtol=1e-9, atol=0)
     # only the first guess changes: Newton from either start ends on the same solution
-    # (measured 2e-14 relative in p, 17 Newton iterations instead of 18 here; asserted 1e-6, the Newton tolerance is 1e-7 p_H)
+    # (measured 2e-14 relative in p, 16 Newton iterations instead of 19 here; asserted 1e-6, the Newton tolerance is 1e-7 p_H)
     sols = {}
     for flag in (False, True):
         monkeypatch.setattr(ehl, "FB_PREDICT", flag)
@@ -575,6 +575,39 @@ def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution(monkeyp
     (pa, h0a, Fa, ita, *_), (pb, h0b, Fb, itb, *_) = sols[False], sols[True]
     assert np.max(np.abs(pa - pb)) <= 1e-6 * pa.max() and abs(h0a - h0b) <= 1e-6 * abs(h0a)
     assert itb <= ita
+    # the start carried with the surfaces' travel over the step (as solve_engagement passes it) ends
+    # there too (measured: the same solution to 1.2e-14, 12 Newton iterations instead of 16)
+    assert seen["travel"] > 0.1
+    pc, h0c, Fc, itc, *_ = S.solve_fb(p.copy(), h0, st, "check", None, False, seen["theta"].copy(), seen["travel"])
+    assert np.max(np.abs(pc - pb)) <= 1e-6 * pb.max() and abs(h0c - h0b) <= 1e-6 * abs(h0b)
+    assert itc < itb
+
+
+def test_transport_carries_a_profile_downstream_and_keeps_its_mass():
+    i = np.arange(64.0)
+    a = np.exp(-((i - 20.0) / 3.0) ** 2)
+    b = ehl._transport(a, 1.5)
+    centroid = lambda f: (i * f).sum() / f.sum()  # noqa: E731
+    assert abs(b.sum() - a.sum()) <= 1e-12 * a.sum()
+    assert abs(centroid(b) - centroid(a) - 1.5) <= 1e-9
+
+
+def test_auto_linear_solver_switches_to_dense_when_gmres_keeps_failing(monkeypatch):
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.305), points=11)
+    opts = lambda ls: EHLOptions(grid_points=320, max_dx_m=3e-6, linear_solver=ls)  # noqa: E731
+    rough = Roughness.from_rq(0.3e-6)
+    dense = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("dense"))
+    calls = []
+    monkeypatch.setattr(ehl._Solver, "_fb_krylov", lambda self, *a: calls.append(1))   # every GMRES solve fails
+    auto = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("auto"))
+    # Krylov is tried first, and after FB_ADAPT_TRIES failed solves only for the rest of that time
+    # step (measured: 24 calls in all); the note says so
+    assert ehl.FB_ADAPT_TRIES <= len(calls) <= ehl.FB_ADAPT_TRIES + 15
+    assert any("dense LU for the rest of the engagement" in n for n in auto.notes)
+    assert not any("dense LU for the rest" in n for n in dense.notes)
+    # a failed Krylov step is solved by the dense LU: the same engagement as linear_solver "dense"
+    np.testing.assert_allclose(auto.sliding_friction_n, dense.sliding_friction_n, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(auto.mesh_damping_ns_per_m, dense.mesh_damping_ns_per_m, rtol=1e-12, atol=0)
 
 
 def test_contact_nodes_carry_the_load_in_the_dry_limit():
