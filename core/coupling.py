@@ -13,6 +13,7 @@ them in this order in one process is `solve_coupled`, the in-process reference.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,11 +32,14 @@ def dynamics_step(cfg: Config, lubrication: PairLubrication | None, previous=Non
     return result, pair_kinematics(cfg, result)
 
 
-def ehl_step(cfg: Config, kin: PairKinematics, snapshots: int = 0, progress=None):
-    """One transient EHL engagement -> (EngagementResult, PairLubrication on the dynamics' grid)."""
+def ehl_step(cfg: Config, kin: PairKinematics, snapshots: int = 0, progress=None, previous=None):
+    """One transient EHL engagement -> (EngagementResult, PairLubrication on the dynamics' grid).
+    previous: the last feedback's EngagementResult; its per-step solutions are the first guesses
+    (a rough engagement's steps then take a few Newton iterations instead of ~10; same equations)."""
     from .ehl import solve_engagement
+    warm = None if previous is None else previous.states
     eng = solve_engagement(kin, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl,
-                           snapshots=snapshots, progress=progress)
+                           snapshots=snapshots, progress=progress, warm_start=warm, keep_states=True)
     return eng, eng.to_lubrication(kin.engagement_position)
 
 
@@ -195,7 +199,7 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
     mixer = LubricationMixer(opts.acceleration, opts.relaxation, opts.anderson_depth)
     for k in range(1, opts.max_iterations + 1):
         step_cb = None if ehl_progress is None else (lambda i, n, k=k: ehl_progress(k, i, n))
-        eng, lub_new = ehl_step(cfg, kin, progress=step_cb)
+        eng, lub_new = ehl_step(cfg, kin, progress=step_cb, previous=eng)
         lub = mixer.mix(lub_new, lub)
         dyn_new, kin = dynamics_step(cfg, lub, previous=dyn)
         r = mesh_force_residual(dyn_new.mesh_force_n, dyn.mesh_force_n)
@@ -208,6 +212,8 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
         if r < opts.tolerance:
             converged = True
             break
+    if eng is not None and eng.states is not None:
+        eng = dataclasses.replace(eng, states=None)     # warm starts only: not kept (N x steps) or pickled
     return CoupledResult(converged, len(history), tuple(history), opts.tolerance, dyn, kin, eng, lub,
                          pair_histories(dyn, lub, eng), cfg)
 

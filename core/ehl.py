@@ -136,6 +136,7 @@ FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
+WARM_MAX_NEWTON = 30             # Newton iterations allowed from a warm-start guess before the usual start
 FB_ADAPT_TRIES = 20              # linear_solver "auto", Fischer-Burmeister: after this many Krylov Newton steps ...
 FB_ADAPT_FAILS = 0.1             # ... more than this fraction of GMRES failures switches to dense LU
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
@@ -524,6 +525,8 @@ class _Solver:
         self.fb_adaptive = linear_solver == "auto" and complementarity == "fischer_burmeister" \
             and grid.n > KRYLOV_NEWTON_MIN_N
         self.fb_krylov_tries = self.fb_krylov_fails = 0
+        self.n_warm_fail = 0             # warm-start guesses from which Newton did not converge
+        self.warm_used = False
         self.fb_switch = None            # (GMRES failures, Krylov steps) when "auto" switched to dense LU
         if linear_solver == "auto":
             krylov = grid.n > KRYLOV_NEWTON_MIN_N
@@ -775,7 +778,7 @@ class _Solver:
         return d, rs
 
     def solve_fb(self, p, h0, st: _Step, where: str, max_iter: int | None = None, krylov: bool | None = None,
-                 theta=None, travel_nodes: float = 0.0):
+                 theta=None, travel_nodes: float = 0.0, guess=None):
         """Newton for one step with mass-conserving (JFO) cavitation and asperity contact as one
         complementarity (complementarity "fischer_burmeister"). Unknowns: p, the fill fraction theta
         of every node and h0. Rows: Reynolds with the mass rho theta h; for every node
@@ -792,6 +795,15 @@ class _Solver:
         # start from the fill fractions of the state p belongs to (None: a full film)
         theta = np.ones(n) if theta is None else np.minimum(theta, 1.0)
         theta[0] = theta[-1] = 1.0
+        self.warm_used = False
+        if guess is not None:
+            gp, gh0, gth = guess
+            try:
+                out = self._fb_newton(gp, gh0, np.minimum(gth, 1.0), st, where, WARM_MAX_NEWTON, krylov)
+                self.warm_used = True
+                return out
+            except ConvergenceError:
+                self.n_warm_fail += 1
         if FB_PREDICT:
             # the predicted start first; if Newton fails from it, the previous state itself (measured:
             # one step of a 1450 Hz engagement failed every split from the predicted start, and
@@ -966,13 +978,15 @@ class _Solver:
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
               cav=None, krylov: bool | None = None, method: str | None = None, theta=None,
-              travel_nodes: float = 0.0):
+              travel_nodes: float = 0.0, guess=None):
         """Newton for one step; krylov chooses the linear solver (None: the solver's own choice),
         method the complementarity (None: the solver's). "fischer_burmeister": solve_fb (cav is not
         used; theta, the fill fractions of the state p belongs to, is the first guess; travel_nodes,
-        the rolling travel over the step in nodes, moves that guess with the surfaces)."""
+        the rolling travel over the step in nodes, moves that guess with the surfaces; guess, a
+        (p, h0, theta) tried first)."""
+        self.warm_used = False
         if (method or self.complementarity) == "fischer_burmeister":
-            return self.solve_fb(p, h0, st, where, max_iter, krylov, theta, travel_nodes)
+            return self.solve_fb(p, h0, st, where, max_iter, krylov, theta, travel_nodes, guess)
         krylov = self.krylov_newton if krylov is None else krylov
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
@@ -1105,6 +1119,18 @@ class SteadyEHLResult:
 
 
 @dataclass(frozen=True)
+class EngagementStates:
+    """The solved state (p, theta, h0) of every time step of a Fischer-Burmeister engagement, kept
+    to start the next feedback's engagement from (solve_engagement warm_start): in the Eq. 12 loop
+    the loads change by 1e-3 .. 1e-6 from one feedback to the next, so each step's previous solution
+    is a much closer first guess than the step before it. float32 (a first guess needs no more)."""
+    p_pa: np.ndarray       # (steps, N)
+    theta: np.ndarray      # (steps, N)
+    h0_m: np.ndarray       # (steps,)
+    solved: np.ndarray     # (steps,) bool: in contact and solved by Fischer-Burmeister
+
+
+@dataclass(frozen=True)
 class EngagementResult:
     """One engagement from SAP to tip, at the EHL time steps (native resolution)."""
     time_s: np.ndarray
@@ -1136,6 +1162,8 @@ class EngagementResult:
     elapsed_s: float = 0.0
     factorizations: int = 0
     complementarity: str = "active_set"     # the cavitation/contact formulation used (EHLOptions)
+    states: EngagementStates | None = None  # with keep_states: every step's solution (warm_start of the next)
+    warm_steps: int = 0                     # steps whose Newton started from warm_start and converged there
 
     def to_lubrication(self, s_grid) -> PairLubrication:
         """cm, Fs, Fr resampled (linearly) onto the dynamics' engagement positions s_grid."""
@@ -1310,11 +1338,17 @@ def _ramp_roughness(solver, p, h0, F, w, req, u1, u2, rough, dt, where):
 
 
 def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughness, gear: GearPair,
-                     options: EHLOptions, snapshots: int = 0, progress=None) -> EngagementResult:
+                     options: EHLOptions, snapshots: int = 0, progress=None, warm_start: EngagementStates | None = None,
+                     keep_states: bool = False) -> EngagementResult:
     """One transient engagement from SAP to tip (see the module doc for the scheme).
 
     snapshots: number of time steps (evenly spaced) at which p(x), h(x) are kept.
-    progress: optional callable(step, n_steps) called after each step."""
+    progress: optional callable(step, n_steps) called after each step.
+    keep_states: return every step's solution (result.states; Fischer-Burmeister only).
+    warm_start: the states of an engagement on the same time steps and grid (the previous Eq. 12
+    feedback): each step's Newton starts there first, then, if it does not converge in
+    WARM_MAX_NEWTON iterations, as without it. Only the first guess changes, not the equations;
+    states of another shape are ignored."""
     t_start = time.perf_counter()
     if snapshots < 0:
         raise InputError("snapshots", snapshots, ">= 0")
@@ -1383,7 +1417,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             idt, mh = 1.0 / dt, m_prev
         return _Step(W[k], REQ[k], U1[k], U2[k], rough_at(X1[k], X2[k]), idt, mh)
 
-    def advance(k, p, h0, m_prev, cav, theta, m_prev2=None):
+    def advance(k, p, h0, m_prev, cav, theta, m_prev2=None, guess=None):
         """From the solved step k - 1 to step k; on failure the step is split (2, 4, ... substeps).
         Squeeze term: BDF2 when the two previous steps exist (m_prev2), backward Euler otherwise;
         BDF2 (3 m^n - 4 m^(n-1) + m^(n-2)) / (2 dt) is written as (m^n - m_hist) * 1.5 / dt."""
@@ -1408,7 +1442,8 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                             nsub / dt, mm)   # substeps: backward Euler
                         wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
                         pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc, krylov=krylov, theta=tt,
-                                                                  travel_nodes=travel / nsub)
+                                                                  travel_nodes=travel / nsub,
+                                                                  guess=guess if nsub == 1 else None)
                         mm, cc, tt = F.carry, F.cav, F.theta
                         its_tot += its
                     if nsub > 1 and POLISH_SPLITS:
@@ -1462,6 +1497,14 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     p = None
     h0 = 0.0
     m_prev = m_prev2 = None
+    fb = complementarity == "fischer_burmeister"
+    if warm_start is not None and (not fb or warm_start.p_pa.shape != (nt, grid.n)):
+        warm_start = None
+    keep = None
+    if keep_states and fb:
+        keep = EngagementStates(np.zeros((nt, grid.n), np.float32), np.ones((nt, grid.n), np.float32),
+                                np.zeros(nt), np.zeros(nt, bool))
+    warm_steps = 0
     for k in range(nt):
         where = f"time step {k} (t = {t[k]:.6e} s)"
         if not contact_on[k]:
@@ -1482,8 +1525,14 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             if profiles is not None:
                 p, h0, F = _ramp_roughness(solver, p, h0, F, W[k], REQ[k], U1[k], U2[k], rough, dt, where)
         else:
-            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, theta, m_prev2)
+            guess = None
+            if warm_start is not None and warm_start.solved[k]:
+                guess = (warm_start.p_pa[k].astype(float), float(warm_start.h0_m[k]), warm_start.theta[k].astype(float))
+            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, theta, m_prev2, guess)
             splits[k] = depth
+            warm_steps += solver.warm_used
+        if keep is not None and F.theta is not None:
+            keep.p_pa[k], keep.theta[k], keep.h0_m[k], keep.solved[k] = p, F.theta, h0, True
         # BDF2 history only across steps that solved their own BDF2 equations (not after the start or
         # a split step that kept its substeps' backward-Euler solution)
         regular = splits[k] == 0 or (polished and polished[-1] == k)
@@ -1529,7 +1578,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         snapshot_p_pa=np.array(snap_p) if snap_p else np.zeros((0, grid.n)),
         snapshot_h_m=np.array(snap_h) if snap_h else np.zeros((0, grid.n)),
         friction_power_w=out["power"], step_splits=splits, notes=tuple(notes), elapsed_s=time.perf_counter() - t_start,
-        factorizations=solver.n_factor, complementarity=complementarity)
+        factorizations=solver.n_factor, complementarity=complementarity, states=keep, warm_steps=warm_steps)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -93,6 +93,7 @@ class EhlNode(Node):
         self.answered: dict[tuple, set] = {}          # (run_id, iteration) -> attempts answered
         self.replies: dict[tuple, EngagementReply] = {}
         self.solved = 0
+        self.warm = None    # (run_id, EngagementResult): the last engagement solved, a warm start for the run's next
         self.get_logger().info("ready: serving engagement_request")
 
     # -- validation ----------------------------------------------------------------------------
@@ -160,7 +161,10 @@ class EhlNode(Node):
         if beat is not None:
             beat.start()
         try:
-            eng, lub = self.coupling.ehl_step(cfg, kin, snapshots=self.snapshots, progress=progress)
+            # the run's previous engagement warm-starts this one (as solve_coupled does in process)
+            prev = self.warm[1] if self.warm is not None and self.warm[0] == msg.run_id else None
+            eng, lub = self.coupling.ehl_step(cfg, kin, snapshots=self.snapshots, progress=progress, previous=prev)
+            self.warm = (msg.run_id, eng)
             fill_reply(reply, eng, lub, time.perf_counter() - t0)
             reply.status = EngagementReply.STATUS_OK
         except Exception as exc:  # the solver's failure goes back to the run owner, in one line

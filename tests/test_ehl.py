@@ -501,10 +501,10 @@ def step20_state(monkeypatch):
     seen = {}
     orig = ehl._Solver.solve_fb
 
-    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None, travel_nodes=0.0):
+    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None, travel_nodes=0.0, guess=None):
         if where.startswith("time step 20 ") and "n" not in seen:
             seen.update(solver=self, p=p.copy(), h0=h0, theta=theta.copy(), st=st, n=p.shape[0], travel=travel_nodes)
-        return orig(self, p, h0, st, where, max_iter, krylov, theta, travel_nodes)
+        return orig(self, p, h0, st, where, max_iter, krylov, theta, travel_nodes, guess)
     monkeypatch.setattr(ehl._Solver, "solve_fb", spy)
     fb_window()
     monkeypatch.undo()
@@ -714,3 +714,28 @@ def test_krylov_and_dense_newton_give_the_same_engagement(rq_m, window):
     for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "rolling_friction_n", "p_max_pa", "h_min_m"):
         a, b = getattr(k, name), getattr(d, name)
         assert np.max(np.abs(a - b)) <= (2e-3 if rq_m == 0 else 1e-6) * np.max(np.abs(b)), name
+
+
+def test_warm_start_from_the_previous_feedback_gives_the_same_engagement_in_fewer_iterations():
+    # the Eq. 12 loop hands each engagement the last one's per-step solutions (core.coupling.ehl_step)
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
+    opts = EHLOptions(grid_points=256, max_dx_m=3e-6)
+    rough = Roughness.from_rq(0.3e-6)
+    first = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts, keep_states=True)
+    assert first.states is not None and first.states.solved[1:].all()
+    nxt = dataclasses.replace(kin, load_n=kin.load_n * (1.0 + 1e-4))     # the next feedback's loads
+    cold = ehl.solve_engagement(nxt, LUB90, rough, GEAR, opts)
+    warm = ehl.solve_engagement(nxt, LUB90, rough, GEAR, opts, warm_start=first.states)
+    steps = cold.time_s.shape[0]
+    assert cold.warm_steps == 0 and warm.warm_steps >= 0.9 * (steps - 1)
+    # the same equations, so the same solution to the Newton tolerance (1e-7 p_H): measured 5e-12
+    # of the Fs peak (cm 3e-13), asserted 1e-5
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m"):
+        a, b = getattr(cold, name), getattr(warm, name)
+        assert np.max(np.abs(a - b)) <= 1e-5 * np.max(np.abs(a)), name
+    # and far fewer Newton iterations (measured: 5.8 instead of 12.2 a step, 20 of 21 steps warm)
+    assert warm.newton_iterations[1:].mean() < 0.6 * cold.newton_iterations[1:].mean()
+    # states of another grid are ignored, not misused
+    other = ehl.solve_engagement(nxt, LUB90, rough, GEAR, EHLOptions(grid_points=300, max_dx_m=3e-6),
+                                 warm_start=first.states)
+    assert other.warm_steps == 0
