@@ -14,6 +14,7 @@ them in this order in one process is `solve_coupled`, the in-process reference.
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,6 +134,7 @@ class CoupledResult:
     pairs: PairHistories
     config: Config = field(repr=False)
     coupled: bool = True
+    elapsed_s: float = 0.0              # wall time of the solve (this process)
 
     @property
     def residual(self) -> float:
@@ -152,6 +154,7 @@ class CoupledResult:
             "friction_x_forcing": self.config.dynamics.friction_x_forcing,
             "mesh_frequency_hz": op.mesh_frequency_hz, "torque_nm": op.torque_nm,
             "temperature_c": op.temperature_c, "rq_m": self.config.roughness.rq_m,
+            "elapsed_s": float(self.elapsed_s),
         })
         return d
 
@@ -190,6 +193,7 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
 
     progress(iteration, residual) is called after every EHL feedback; ehl_progress(iteration, step,
     n_steps) after every EHL time step (long rough engagements)."""
+    t_start = time.perf_counter()
     opts = cfg.coupling
     dyn, kin = dynamics_step(cfg, None, initial_state=initial_state)
     lub: PairLubrication | None = None
@@ -215,5 +219,5 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
     if eng is not None and eng.states is not None:
         eng = dataclasses.replace(eng, states=None)     # warm starts only: not kept (N x steps) or pickled
     return CoupledResult(converged, len(history), tuple(history), opts.tolerance, dyn, kin, eng, lub,
-                         pair_histories(dyn, lub, eng), cfg)
+                         pair_histories(dyn, lub, eng), cfg, elapsed_s=time.perf_counter() - t_start)
 

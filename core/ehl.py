@@ -1,7 +1,8 @@
 """Transient mixed EHL line contact of one tooth pair (paper §2.2, Eq. 5-10; DESIGN §1, §5).
 
 Public API (the coupling code and the ROS nodes call exactly these):
-    solve_engagement(kin, lub, roughness, gear, options, snapshots=0, progress=None) -> EngagementResult
+    solve_engagement(kin, lub, roughness, gear, options, snapshots=0, progress=None, warm_start=None,
+                     keep_states=False) -> EngagementResult
     solve_steady_smooth(load_per_width_n_per_m, radius_m, rolling_speed_m_s, slide_roll, lub, gear, options)
         -> SteadyEHLResult
     EngagementResult.to_lubrication(s_grid) -> PairLubrication
@@ -56,7 +57,13 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   masses where a node closes within a step); film and boundary shear blended by the same openness
   in the friction sums. One semismooth Newton system (Woloszynski et al. 2015 solve the JFO
   complementarity the same way), the phi rows of pressure-branch nodes eliminated (n + k + 1
-  unknowns, k gap-branch nodes), dense LU or the same banded-preconditioned GMRES. Why: with the
+  unknowns, k gap-branch nodes), and in the dense step also the nodes cavitated at p = 0 (their
+  columns have no elastic part: _fb_dense; about half the grid in a rough contact, so the LU is
+  ~8x cheaper), or the same banded-preconditioned GMRES ("auto": Krylov first, dense for the rest
+  of the engagement once GMRES fails in more than 10 % of 20+ steps). First guess of a time step:
+  the previous state carried with the mean surface travel, its interpenetrating gaps closed
+  (_close_gaps); in the Eq. 12 loop first the previous feedback's solution of the same step
+  (warm_start). Why the formulation: with the
   active set the discrete rough problem had several solutions (nodes held at p = 0 between
   interpenetrating surfaces, films down to -0.75 um), so the rough EHL map jumped and the Eq. 12
   loop stalled; with this formulation a 1e-9..1e-6 load change moves the outputs in proportion and

@@ -68,6 +68,7 @@ def _rows(sweep) -> dict:
             "residual", "cm_max_ns_per_m")
     out = {k: [float(r[k]) for r in sweep.rows] for k in keys}
     out["error"] = [r.get("error", "") for r in sweep.rows]
+    out["elapsed_s"] = [float(r.get("elapsed_s", float("nan"))) for r in sweep.rows]
     return out
 
 
@@ -108,6 +109,7 @@ def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None) -> dict:
             s = coupled_sweep(_cfg(base, rq), freqs, executor=pool, progress=progress_bar(log))
             data["sweeps"][str(rq)] = _rows(s)
             data["timing_s"][f"sweep_rq{rq}"] = time.time() - t0
+            data.setdefault("workers", workers)
             checkpoint(data)
         if plan.temperature_sweeps:
             for t_c in TEMPERATURES[:-1]:
@@ -404,6 +406,16 @@ def markdown(data: dict, rows: list[dict], figs: list[Path], cmd: str) -> str:
     if data.get("timing_s"):
         lines.append("Timing: " + ", ".join(f"{k} {v:.0f} s" for k, v in data["timing_s"].items()) + ".")
         lines.append("")
+    eff = []
+    for key, s in data["sweeps"].items():
+        busy = np.nansum(s.get("elapsed_s", [np.nan]))
+        wall = data.get("timing_s", {}).get(f"sweep_rq{key}")
+        if busy > 0 and wall and data.get("workers"):
+            eff.append(f"Rq {key} um {busy:.0f} s of point solves in {wall:.0f} s on {data['workers']} workers "
+                       f"({busy / (data['workers'] * wall):.0%})")
+    if eff:
+        lines += ["Parallel efficiency (sum of the points' solve times / (workers x sweep wall time)): "
+                  + "; ".join(eff) + ".", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figs]
     return "\n".join(lines) + "\n"
 
