@@ -56,6 +56,7 @@ def relax(new: PairLubrication, old: PairLubrication | None, relaxation: float) 
 
 
 ANDERSON_MAX_COEFFICIENT = 50.0  # a larger mixing coefficient means nearly dependent differences: restart
+ANDERSON_CM_FLOOR = 1e-3         # ... and so does a mixed cm below -1e-3 of the first cm peak
 ANDERSON_MAX_GROWTH = 10.0       # ... and so does a residual 10x the smallest of the history
 
 
@@ -67,8 +68,9 @@ class LubricationMixer:
     last `depth` feedbacks, on (cm, Fs, Fr) each scaled by its first peak: x_next = G(x_k) - dG gamma,
     gamma minimising |f_k - dF gamma| (f = G(x) - x). Where the plain loop does not contract
     (measured: 1450 Hz Rq 0.3 um stalls at ~3e-3) it converges. Safeguard: the history restarts
-    (plain step) when a coefficient exceeds ANDERSON_MAX_COEFFICIENT or the residual grew more than
-    ANDERSON_MAX_GROWTH times the history's smallest. The first feedback is not mixed."""
+    (plain step) when a coefficient exceeds ANDERSON_MAX_COEFFICIENT, the residual grew more than
+    ANDERSON_MAX_GROWTH times the history's smallest or the mixed cm would be clearly negative
+    somewhere (below -ANDERSON_CM_FLOOR of its peak; the EHL's cm >= 0). The first feedback is not mixed."""
 
     def __init__(self, acceleration: str = "none", relaxation: float = 1.0, depth: int = 2):
         self.acceleration, self.relaxation, self.depth = acceleration, relaxation, depth
@@ -105,6 +107,11 @@ class LubricationMixer:
             self.restarts += 1
             return new
         v = (h[-1][1] - dG @ gamma) * self.scale
+        if v[:n].min() < -ANDERSON_CM_FLOOR * self.scale[0]:
+            # an extrapolated mesh damping clearly below zero is outside what the EHL can return: plain step
+            self.history = self.history[-1:]
+            self.restarts += 1
+            return new
         return PairLubrication(new.engagement_position, v[:n], v[n:2 * n], v[2 * n:])
 
 

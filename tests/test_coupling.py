@@ -302,6 +302,27 @@ def test_anderson_mixer_converges_where_the_plain_loop_does_not():
     assert acc[-1] < 1e-9 * np.abs(xs).max() and mixer.restarts == 0
 
 
+def test_anderson_never_feeds_a_negative_mesh_damping():
+    # G(x) = 2 x + 1 in every entry: its fixed point is x = -1, which Anderson finds exactly (a linear
+    # scalar map); a negative cm is outside the EHL's range, so the mixer takes the plain step instead
+    from tribodyn.core.coupling import LubricationMixer
+    from tribodyn.core.exchange import PairLubrication
+    s = np.linspace(0.0, 1.7, 20)
+    lub = lambda v: PairLubrication(s, np.full(20, v), np.full(20, v), np.full(20, v))  # noqa: E731
+    mixer = LubricationMixer("anderson", 1.0, 2)
+    x = mixer.mix(lub(1.0), None)          # the first feedback: not mixed
+    x = mixer.mix(lub(3.0), x)             # G(1) = 3: one history entry, plain
+    out = mixer.mix(lub(7.0), x)           # G(3) = 7: the Anderson step would be -1
+    assert np.all(out.mesh_damping_ns_per_m == 7.0) and mixer.restarts == 1
+    # the same map shifted so that its fixed point is positive: the Anderson step is taken (x = 4)
+    mixer = LubricationMixer("anderson", 1.0, 2)
+    x = mixer.mix(lub(6.0), None)          # G(x) = 2 x - 4
+    x = mixer.mix(lub(8.0), x)
+    out = mixer.mix(lub(12.0), x)
+    np.testing.assert_allclose(out.mesh_damping_ns_per_m, 4.0, rtol=1e-12)
+    assert mixer.restarts == 0
+
+
 def test_anderson_leaves_the_plain_loops_plateau_at_1450hz_rough(points):
     # 1450 Hz Rq 0.3 um: the plain loop stays at 2.7e-3 .. 2.9e-3 from its 3rd to its 10th feedback
     # (measured, see the table above). Anderson, 6 feedbacks: measured 1.2e-2 1.4e-3 9.1e-4 1.4e-3
