@@ -1,4 +1,5 @@
-"""Run every bench/bench_*.py module's main() in name order (or only those named on the command line)."""
+"""Run every bench/bench_*.py module's main() in name order (or only those named on the command line;
+modules marked SLOW = True run only when named)."""
 from __future__ import annotations
 
 import importlib
@@ -10,13 +11,19 @@ from pathlib import Path
 
 def main(argv=None) -> int:
     names = sorted(m.name for m in pkgutil.iter_modules([str(Path(__file__).parent)]) if m.name.startswith("bench_"))
-    want = (argv if argv is not None else sys.argv[1:]) or names
+    asked = argv if argv is not None else sys.argv[1:]
+    want = asked or names
     for name in names:
         if name not in want and name.removeprefix("bench_") not in want:
             continue
+        mod = importlib.import_module(f"bench.{name}")
+        if getattr(mod, "SLOW", False) and not asked:
+            # hours, not minutes: only when named
+            print(f"== {name}: left out (slow; run `python -m bench {name.removeprefix('bench_')}`)", flush=True)
+            continue
         t0 = time.perf_counter()
         print(f"== {name}", flush=True)
-        importlib.import_module(f"bench.{name}").main()
+        mod.main()
         print(f"== {name} done in {time.perf_counter() - t0:.1f} s", flush=True)
     return 0
 

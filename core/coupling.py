@@ -142,6 +142,7 @@ class CoupledResult:
     config: Config = field(repr=False)
     coupled: bool = True
     elapsed_s: float = 0.0              # wall time of the solve (this process)
+    engagement_log: tuple = ()          # per feedback: EHL seconds, steps, Newton iterations a step, warm steps
 
     @property
     def residual(self) -> float:
@@ -208,9 +209,15 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
     history: list[float] = []
     converged = False
     mixer = LubricationMixer(opts.acceleration, opts.relaxation, opts.anderson_depth)
+    log: list[dict] = []
     for k in range(1, opts.max_iterations + 1):
         step_cb = None if ehl_progress is None else (lambda i, n, k=k: ehl_progress(k, i, n))
+        t_ehl = time.perf_counter()
         eng, lub_new = ehl_step(cfg, kin, progress=step_cb, previous=eng)
+        log.append({"seconds": time.perf_counter() - t_ehl, "steps": int(eng.time_s.shape[0]),
+                    "grid_points": int(eng.grid_points), "newton_per_step": float(eng.newton_iterations.mean()),
+                    "warm_steps": int(eng.warm_steps), "split_steps": int(np.count_nonzero(eng.step_splits)),
+                    "notes": list(eng.notes)})
         lub = mixer.mix(lub_new, lub)
         dyn_new, kin = dynamics_step(cfg, lub, previous=dyn)
         r = mesh_force_residual(dyn_new.mesh_force_n, dyn.mesh_force_n)
@@ -226,5 +233,6 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
     if eng is not None and eng.states is not None:
         eng = dataclasses.replace(eng, states=None)     # warm starts only: not kept (N x steps) or pickled
     return CoupledResult(converged, len(history), tuple(history), opts.tolerance, dyn, kin, eng, lub,
-                         pair_histories(dyn, lub, eng), cfg, elapsed_s=time.perf_counter() - t_start)
+                         pair_histories(dyn, lub, eng), cfg, elapsed_s=time.perf_counter() - t_start,
+                         engagement_log=tuple(log))
 
