@@ -51,3 +51,34 @@ def test_missing_surfaces_are_not_computed_never_passed():
     assert missing and all("not computed" in r["tribodyn"] for r in missing)
     md = markdown(_data(), rows, [], "test")
     assert "not computed" in md and f"{len(missing)} not computed" in md
+
+
+def test_rough_sweeps_on_fewer_frequencies_are_compared_at_the_same_frequency():
+    data = _data()
+    f = np.arange(1100, 3501, 300.0)             # the rough plan's sweeps: from 1100 Hz, 300 Hz steps
+    fbx_s = data["sweeps"]["0.0"]
+    base = lambda ff: 1 + 10 * np.exp(-((ff - 1700) / 80) ** 2)  # noqa: E731
+    data["sweeps"]["0.3"] = _sweep(f, 1e-6 + 0 * f, 2 * base(f))
+    data["sweeps"]["0.66"] = _sweep(f, 1e-6 + 0 * f, 3 * base(f))
+    rows = _by_name(claims(data))
+    r = rows["Fbx rms at 1700 Hz rises with roughness"]
+    # the smooth value is read at 1700 Hz of its own (100 Hz) sweep, the rough ones at theirs
+    assert r["pass"] is True and r["tribodyn"].startswith(f"{np.interp(1700, fbx_s['mesh_frequency_hz'], fbx_s['fbx_rms_n']):.1f}")
+    assert rows["Fbx rms primary resonance near 1700 Hz (Rq 0.66)"]["pass"] is True
+    # a rough point that did not converge is 'not computed', not a failed claim
+    data["sweeps"]["0.66"]["converged"][2] = 0.0           # 1700 Hz
+    rows = _by_name(claims(data))
+    assert rows["Fbx rms at 1700 Hz rises with roughness"]["pass"] is None
+
+
+def test_an_interrupted_report_reuses_only_matching_sweeps():
+    from tribodyn.report import PLANS, _reusable
+    plan = PLANS["rough"]
+    rows = _sweep(np.arange(500, 3501, 300.0), np.ones(11), np.ones(11))
+    partial = {"overrides": dict(plan.overrides), "sweeps": {"0.3": rows}}
+    need = np.arange(1100, 3501, 300.0)
+    assert _reusable(partial, plan, "sweeps", "0.3", need) is rows          # a superset of the frequencies
+    assert _reusable(partial, plan, "sweeps", "0.66", need) is None         # not computed yet
+    assert _reusable(partial, plan, "sweeps", "0.3", np.array([1000.0])) is None
+    other = {**partial, "overrides": {**plan.overrides, "ehl.grid_points": 256}}
+    assert _reusable(other, plan, "sweeps", "0.3", need) is None            # other settings: never reused

@@ -32,6 +32,8 @@ class Plan:
     label: str
     roughness_um: tuple = ROUGHNESS_UM
     temperature_sweeps: bool = True
+    rough_from_hz: float = 500.0          # rough sweeps start here (the smooth one at 500 Hz)
+    temperature_hz: tuple | None = None   # frequencies of the 30 / 60 C sweeps (None: the sweep's)
 
 
 PLANS = {
@@ -46,10 +48,15 @@ PLANS = {
     # The rough half on the reduced grid of tests/test_coupling.py, where the rough loop was measured
     # to converge (Rq 0.3 um at 1450-3000 Hz; 1450 Hz only with Anderson, hence stated here).
     # Not the paper's resolution: 8 um cells against the 1 um the roughness needs (issue 4).
+    # Rough points below 1100 Hz cost 25-40 min each there (measured, Rq 0.3: 500 Hz 2374 s and not
+    # converged in 12 feedbacks, 800 Hz 1490 s), so the rough sweeps start at 1100 Hz, the 30 / 60 C
+    # ones cover the 1700 Hz resonance only.
     "rough": Plan(300.0, {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
                           "coupling.acceleration": "anderson", "coupling.max_iterations": 12},
-                  "rough and smooth on the reduced grid: 300 Hz steps, 128 EHL nodes (dx <= 8 um), 64 positions "
-                  "a cycle, Anderson-accelerated Eq. 12 loop (depth 2), at most 12 feedbacks"),
+                  "rough and smooth on the reduced grid: 300 Hz steps (rough from 1100 Hz; 30 and 60 C at 1400, "
+                  "1700, 2000 Hz), 128 EHL nodes (dx <= 8 um), 64 positions a cycle, Anderson-accelerated Eq. 12 "
+                  "loop (depth 2), at most 12 feedbacks",
+                  rough_from_hz=1100.0, temperature_hz=(1400.0, 1700.0, 2000.0)),
 }
 
 
@@ -95,27 +102,52 @@ def _pair_hist(res) -> dict:
             "engagement_fr": np.asarray(res.lubrication.rolling_friction_n).tolist()}
 
 
-def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None) -> dict:
-    """The plan's sweeps and time histories; checkpoint(data) after each sweep (long plans)."""
+def _reusable(partial: dict | None, plan: Plan, group: str, key: str, freqs) -> dict | None:
+    """A sweep of an interrupted run of the same plan settings that covers `freqs` (resume)."""
+    if not partial or partial.get("overrides") != plan.overrides:
+        return None
+    rows = partial.get(group, {}).get(key)
+    if rows is None or not set(np.round(freqs, 6)) <= set(np.round(rows["mesh_frequency_hz"], 6)):
+        return None
+    return rows
+
+
+def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None, partial: dict | None = None) -> dict:
+    """The plan's sweeps and time histories; checkpoint(data) after each sweep (long plans);
+    sweeps found in `partial` (an interrupted run with the same overrides) are reused."""
     checkpoint = checkpoint or (lambda d: None)
     base = load_config(None, plan.overrides)
     freqs = sweep_frequencies(500.0, 3500.0, plan.step_hz, "up")
     data: dict = {"plan": plan.label, "overrides": plan.overrides, "sweeps": {}, "histories": {},
-                  "temperature_sweeps": {}, "timing_s": {}}
+                  "temperature_sweeps": {}, "timing_s": {}, "workers": workers}
+    if partial:
+        data["timing_s"].update(partial.get("timing_s", {}))
     with default_executor(workers) as pool:
         for rq in plan.roughness_um:
+            f_rq = freqs if rq == 0 else freqs[freqs >= plan.rough_from_hz - 1e-9]
+            old = _reusable(partial, plan, "sweeps", str(rq), f_rq)
+            if old is not None:
+                log.write(f"sweep Rq = {rq} um, 90 C: reused from the interrupted run\n")
+                data["sweeps"][str(rq)] = old
+                continue
             t0 = time.time()
             log.write(f"sweep Rq = {rq} um, 90 C\n")
-            s = coupled_sweep(_cfg(base, rq), freqs, executor=pool, progress=progress_bar(log))
+            s = coupled_sweep(_cfg(base, rq), f_rq, executor=pool, progress=progress_bar(log))
             data["sweeps"][str(rq)] = _rows(s)
             data["timing_s"][f"sweep_rq{rq}"] = time.time() - t0
-            data.setdefault("workers", workers)
             checkpoint(data)
         if plan.temperature_sweeps:
+            f_t = np.asarray(plan.temperature_hz, float) if plan.temperature_hz else freqs
             for t_c in TEMPERATURES[:-1]:
+                old = _reusable(partial, plan, "temperature_sweeps", str(t_c), f_t)
+                if old is not None:
+                    data["temperature_sweeps"][str(t_c)] = old
+                    continue
                 log.write(f"sweep Rq = 0.3 um, {t_c:g} C\n")
-                s = coupled_sweep(_cfg(base, 0.3, t_c), freqs, executor=pool, progress=progress_bar(log))
+                t0 = time.time()
+                s = coupled_sweep(_cfg(base, 0.3, t_c), f_t, executor=pool, progress=progress_bar(log))
                 data["temperature_sweeps"][str(t_c)] = _rows(s)
+                data["timing_s"][f"sweep_rq0.3_{t_c:g}C"] = time.time() - t0
                 checkpoint(data)
             data["temperature_sweeps"]["90.0"] = data["sweeps"]["0.3"]
         jobs = {}
@@ -199,11 +231,16 @@ def claims(data: dict) -> list[dict]:
     cl = max(float(np.nanmax(sw[k]["contact_loss"])) for k in sw)
     add("No apparent separation (contact loss) at 340 N m", f"max contact-loss fraction {cl:.2f}", "none", "== 0",
         cl == 0.0)
-    i17 = int(np.argmin(np.abs(np.asarray(sm["mesh_frequency_hz"]) - 1700)))
+    def at(rows, key, f0=1700.0):
+        """The converged value at the sweep frequency nearest f0 (NaN if that point did not converge)."""
+        i = int(np.argmin(np.abs(np.asarray(rows["mesh_frequency_hz"]) - f0)))
+        return float(_converged(rows, key)[i])
 
     def roughness_sweeps():
-        d = [_converged(sw[k], "dte_rms_m") for k in ("0.0", "0.3", "0.66")]
-        rel = np.abs(d[2] - d[0]) / np.maximum(d[0], 1e-30)
+        f_r = np.asarray(sw["0.66"]["mesh_frequency_hz"])
+        d0 = np.array([at(sm, "dte_rms_m", f) for f in f_r])
+        d2 = _converged(sw["0.66"], "dte_rms_m")
+        rel = np.abs(d2 - d0) / np.maximum(d0, 1e-30)
         both = np.isfinite(rel)
         if both.sum() < 3:
             raise NotComputed("fewer than 3 frequencies converged for both smooth and Rq 0.66")
@@ -211,10 +248,10 @@ def claims(data: dict) -> list[dict]:
         add("Roughness curves of DTE rms nearly overlap",
             f"max rel. difference {spread:.1%} ({int(both.sum())} of {both.size} frequencies converged)",
             "nearly overlap", "< 10%", spread < 0.10)
-        fpx, _ = _peak(sm["mesh_frequency_hz"], sw["0.66"]["fbx_rms_n"], 1000, 2600)
+        fpx, _ = _peak(sw["0.66"]["mesh_frequency_hz"], _converged(sw["0.66"], "fbx_rms_n"), 1000, 2600)
         add("Fbx rms primary resonance near 1700 Hz (Rq 0.66)", f"{fpx:.0f} Hz", "1700 Hz", "+-max(5%, one step)",
             near(fpx, 1700))
-        v = known([float(_converged(sw[k], "fbx_rms_n")[i17]) for k in ("0.0", "0.3", "0.66")], "Fbx at 1700 Hz")
+        v = known([at(sw[k], "fbx_rms_n") for k in ("0.0", "0.3", "0.66")], "Fbx at 1700 Hz")
         add("Fbx rms at 1700 Hz rises with roughness", " < ".join(f"{x:.1f}" for x in v) + " N",
             "smooth < 0.3 < 0.66", "strict order", v[0] < v[1] < v[2])
 
@@ -226,7 +263,7 @@ def claims(data: dict) -> list[dict]:
 
     def temperatures():
         ts = data["temperature_sweeps"]
-        vt = known([float(_converged(ts[k], "fbx_rms_n")[i17]) for k in ("30.0", "60.0", "90.0")], "Fbx at 1700 Hz")
+        vt = known([at(ts[k], "fbx_rms_n") for k in ("30.0", "60.0", "90.0")], "Fbx at 1700 Hz")
         add("Rq 0.3: Fbx rms at 1700 Hz lowest at 60 C of 30/60/90 C", ", ".join(f"{x:.1f}" for x in vt) + " N",
             "60 C lowest", "strict", vt[1] < vt[0] and vt[1] < vt[2])
 
@@ -430,7 +467,8 @@ def run_report(out: Path, plan_name: str = "full", workers: int = 2, reuse: bool
     else:
         t0 = time.time()
         partial = out / "data.partial.json"
-        data = compute(plan, workers, log, lambda d: partial.write_text(json.dumps(d)))
+        before = json.loads(partial.read_text()) if reuse and partial.is_file() else None
+        data = compute(plan, workers, log, lambda d: partial.write_text(json.dumps(d)), before)
         data["step_hz"] = plan.step_hz
         data["timing_s"]["total"] = time.time() - t0
         data_path.write_text(json.dumps(data))
