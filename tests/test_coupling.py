@@ -51,6 +51,10 @@ def solved():
 #   3000 Hz Rq 0.66:       1.2e-2 8.3e-5 7.7e-5 1.0e-4 1.1e-5 9.5e-5 8.0e-6   CONVERGED (575 s;
 #                          fbx_rms 32.0 N, cm_max 58.8 N s/m; session 4: an EHL step failed)
 #   1700 Hz Rq 0.66:       an EHL time step fails every split (step 303 of the first engagement, 104 s)
+# Session 6 (elimination of cavitated nodes, transported start, warm start from the previous
+# feedback): the assertions below pass unchanged; 3000 Hz Rq 0.3 1.27e-3 6.43e-5 1.29e-6 (23 s,
+# fbx_rms 3.12 N); 3000 Hz Rq 0.66 1.17e-2 8.6e-5 3.1e-5 2.9e-6 CONVERGED in 4 (122 s, fbx_rms 32.01 N,
+# cm_max 58.7 N s/m; `TRIBODYN_BENCH_SET=... python -m bench rough_point` with these settings).
 # With the active set (session 3) only 2150, 3000 Hz Rq 0.3 and 1700 Hz 30 C converged: its rough
 # discrete problem had several solutions (nodes held at p = 0 between interpenetrating surfaces),
 # so the EHL map jumped. Rq 0.66 is left out of the suite (10 min a point at 3000 Hz; 1700 Hz fails:
