@@ -34,6 +34,8 @@ class Plan:
     temperature_sweeps: bool = True
     rough_from_hz: float = 500.0          # rough sweeps start here (the smooth one at 500 Hz)
     temperature_hz: tuple | None = None   # frequencies of the 30 / 60 C sweeps (None: the sweep's)
+    history_rq: tuple = (0.0, 0.66)       # surfaces of the time histories (Figs 6-9, 12)
+    rough_history_hz: tuple = HISTORY_FREQS   # frequencies of the rough ones
 
 
 PLANS = {
@@ -50,13 +52,16 @@ PLANS = {
     # Not the paper's resolution: 8 um cells against the 1 um the roughness needs (issue 4).
     # Rough points below 1100 Hz cost 25-40 min each there (measured, Rq 0.3: 500 Hz 2374 s and not
     # converged in 12 feedbacks, 800 Hz 1490 s), so the rough sweeps start at 1100 Hz, the 30 / 60 C
-    # ones cover the 1700 Hz resonance only.
+    # ones cover the 1700 Hz resonance only. Rq 0.66 points cost about 10 min each on this grid and
+    # 1400 and 1700 Hz did not converge (measured in an interrupted run), so Rq 0.66 enters through
+    # the 3000 Hz time histories only (the claims on the Rq 0.66 sweep read "not computed").
     "rough": Plan(300.0, {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
                           "coupling.acceleration": "anderson", "coupling.max_iterations": 12},
-                  "rough and smooth on the reduced grid: 300 Hz steps (rough from 1100 Hz; 30 and 60 C at 1400, "
-                  "1700, 2000 Hz), 128 EHL nodes (dx <= 8 um), 64 positions a cycle, Anderson-accelerated Eq. 12 "
-                  "loop (depth 2), at most 12 feedbacks",
-                  rough_from_hz=1100.0, temperature_hz=(1400.0, 1700.0, 2000.0)),
+                  "smooth and Rq 0.3 um sweeps on the reduced grid: 300 Hz steps (Rq 0.3 from 1100 Hz; 30 and 60 C "
+                  "at 1400, 1700, 2000 Hz), Rq 0.66 um at 3000 Hz only; 128 EHL nodes (dx <= 8 um), 64 positions "
+                  "a cycle, Anderson-accelerated Eq. 12 loop (depth 2), at most 12 feedbacks",
+                  (0.0, 0.3), True, rough_from_hz=1100.0, temperature_hz=(1400.0, 1700.0, 2000.0),
+                  rough_history_hz=(3000.0,)),
 }
 
 
@@ -151,10 +156,11 @@ def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None, partial: 
                 checkpoint(data)
             data["temperature_sweeps"]["90.0"] = data["sweeps"]["0.3"]
         jobs = {}
-        hist_rq = [rq for rq in (0.0, 0.66) if rq in plan.roughness_um]
+        hist_rq = list(plan.history_rq)
         for f in HISTORY_FREQS:
             for rq in hist_rq:
-                jobs[f"{f:g}_{rq}_90"] = _cfg(base, rq, 90.0, f)
+                if rq == 0 or f in plan.rough_history_hz:
+                    jobs[f"{f:g}_{rq}_90"] = _cfg(base, rq, 90.0, f)
         for t_c in TEMPERATURES[:-1]:
             for rq in hist_rq:
                 jobs[f"3000_{rq}_{t_c:g}"] = _cfg(base, rq, t_c, 3000.0)
@@ -377,7 +383,10 @@ def figures(data: dict, out: Path) -> list[Path]:
         fig, ax = plt.subplots(len(hist_rq), 3, figsize=(11, 3 * len(hist_rq)), sharex=True, squeeze=False)
         for i, rq in enumerate(hist_rq):
             for j, f in enumerate(HISTORY_FREQS):
-                e = h[f"{f:g}_{rq}_90"]
+                e = h.get(f"{f:g}_{rq}_90")
+                if e is None:      # not in the plan, or its solver failed (listed in the report)
+                    ax[i, j].text(0.5, 0.5, "not computed", ha="center", va="center", transform=ax[i, j].transAxes)
+                    continue
                 tau = np.asarray(e["tau"])
                 arr = np.asarray(e[key])
                 for n in range(arr.shape[0]):
@@ -392,7 +401,10 @@ def figures(data: dict, out: Path) -> list[Path]:
 
     fig, ax = plt.subplots(1, 3, figsize=(11, 3.5))
     for j, f in enumerate(HISTORY_FREQS):
-        e = h[f"{f:g}_{hist_rq[-1]}_90"]
+        e = h.get(f"{f:g}_{hist_rq[-1]}_90")
+        if e is None:
+            ax[j].text(0.5, 0.5, "not computed", ha="center", va="center", transform=ax[j].transAxes)
+            continue
         fs, fr, r1, r2 = (np.asarray(e[k]) for k in ("fs", "fr", "r1", "r2"))
         ax[j].plot(e["tau"], ((fs - fr) * r1).sum(0), "-", label="sum (Fs-Fr) R1")
         ax[j].plot(e["tau"], ((fs + fr) * r2).sum(0), ":", label="sum (Fs+Fr) R2")
