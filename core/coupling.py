@@ -142,6 +142,7 @@ class CoupledResult:
     config: Config = field(repr=False)
     coupled: bool = True
     elapsed_s: float = 0.0              # wall time of the solve (this process)
+    cpu_s: float = 0.0                  # CPU time of the solve (this process)
     engagement_log: tuple = ()          # per feedback: EHL seconds, steps, Newton iterations a step, warm steps
 
     @property
@@ -162,7 +163,7 @@ class CoupledResult:
             "friction_x_forcing": self.config.dynamics.friction_x_forcing,
             "mesh_frequency_hz": op.mesh_frequency_hz, "torque_nm": op.torque_nm,
             "temperature_c": op.temperature_c, "rq_m": self.config.roughness.rq_m,
-            "elapsed_s": float(self.elapsed_s),
+            "elapsed_s": float(self.elapsed_s), "cpu_s": float(self.cpu_s),
         })
         return d
 
@@ -201,7 +202,7 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
 
     progress(iteration, residual) is called after every EHL feedback; ehl_progress(iteration, step,
     n_steps) after every EHL time step (long rough engagements)."""
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     opts = cfg.coupling
     dyn, kin = dynamics_step(cfg, None, initial_state=initial_state)
     lub: PairLubrication | None = None
@@ -234,5 +235,6 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
         eng = dataclasses.replace(eng, states=None)     # warm starts only: not kept (N x steps) or pickled
     return CoupledResult(converged, len(history), tuple(history), opts.tolerance, dyn, kin, eng, lub,
                          pair_histories(dyn, lub, eng), cfg, elapsed_s=time.perf_counter() - t_start,
+                         cpu_s=time.process_time() - cpu_start,
                          engagement_log=tuple(log))
 

@@ -81,6 +81,7 @@ def _rows(sweep) -> dict:
     out = {k: [float(r[k]) for r in sweep.rows] for k in keys}
     out["error"] = [r.get("error", "") for r in sweep.rows]
     out["elapsed_s"] = [float(r.get("elapsed_s", float("nan"))) for r in sweep.rows]
+    out["cpu_s"] = [float(r.get("cpu_s", float("nan"))) for r in sweep.rows]
     return out
 
 
@@ -352,11 +353,20 @@ def figures(data: dict, out: Path) -> list[Path]:
         plt.close(fig)
         paths.append(p)
 
+    def curve(a, s, key, fmt, scale=1.0, **kw):
+        """Converged points joined; points that did not converge as crosses (not joined)."""
+        f = np.asarray(s["mesh_frequency_hz"])
+        v = np.asarray(s[key], float) * scale
+        ok = np.asarray(s["converged"], float) > 0
+        line, = a.plot(f, np.where(ok, v, np.nan), fmt, ms=3, **kw)
+        if (~ok & np.isfinite(v)).any():
+            a.plot(f[~ok], v[~ok], "x", color=line.get_color(), ms=6, label="not converged")
+
     fig, ax = plt.subplots(2, 1, figsize=(7, 7), sharex=True)
     for k, (ls, lab) in styles.items():
         s = data["sweeps"][k]
-        ax[0].plot(s["mesh_frequency_hz"], np.asarray(s["dte_rms_m"]) * 1e6, "o" + ls, ms=3, label=lab)
-        ax[1].plot(s["mesh_frequency_hz"], np.asarray(s["fby_rms_n"]) * 1e-3, "o" + ls, ms=3, label=lab)
+        curve(ax[0], s, "dte_rms_m", "o" + ls, 1e6, label=lab)
+        curve(ax[1], s, "fby_rms_n", "o" + ls, 1e-3, label=lab)
     ax[0].set_ylabel("(eps_d)rms [um]"); ax[1].set_ylabel("(Fby)rms [kN]"); ax[1].set_xlabel("fm [Hz]")
     ax[0].legend(); ax[0].set_title("Fig. 5: roughness, 90 C, 340 N m")
     save(fig, "fig05_dte_fby_vs_fm.png")
@@ -364,7 +374,7 @@ def figures(data: dict, out: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(7, 4))
     for k, (ls, lab) in styles.items():
         s = data["sweeps"][k]
-        ax.plot(s["mesh_frequency_hz"], s["fbx_rms_n"], "o" + ls, ms=3, label=lab)
+        curve(ax, s, "fbx_rms_n", "o" + ls, label=lab)
     ax.set_xlabel("fm [Hz]"); ax.set_ylabel("(Fbx)rms [N]"); ax.legend(); ax.set_title("Fig. 10: Fbx vs roughness, 90 C")
     save(fig, "fig10_fbx_vs_fm.png")
 
@@ -372,7 +382,7 @@ def figures(data: dict, out: Path) -> list[Path]:
         fig, ax = plt.subplots(figsize=(7, 4))
         for k in ("30.0", "60.0", "90.0"):
             s = data["temperature_sweeps"][k]
-            ax.plot(s["mesh_frequency_hz"], s["fbx_rms_n"], "o-", ms=3, label=f"{float(k):g} C")
+            curve(ax, s, "fbx_rms_n", "o-", label=f"{float(k):g} C")
         ax.set_xlabel("fm [Hz]"); ax.set_ylabel("(Fbx)rms [N]"); ax.legend()
         ax.set_title("Fig. 11: Fbx vs inlet temperature, Rq 0.3 um")
         save(fig, "fig11_fbx_temperature.png")
@@ -453,15 +463,24 @@ def markdown(data: dict, rows: list[dict], figs: list[Path], cmd: str) -> str:
         lines += ["Points whose solver failed (left out of the claims above, which then read 'not computed'):", ""]
         lines += [f"- {k}: {v}" for k, v in errs.items()] + [""]
     if data.get("timing_s"):
-        lines.append("Timing: " + ", ".join(f"{k} {v:.0f} s" for k, v in data["timing_s"].items()) + ".")
+        lines.append("Timing (wall; `total` is the last run's, which resumes an interrupted one's finished sweeps): "
+                     + ", ".join(f"{k} {v:.0f} s" for k, v in data["timing_s"].items()) + ".")
         lines.append("")
+    nc = [f"Rq {key} um {f:.0f} Hz ({int(it)} feedbacks, residual {res:.1e})"
+          for key, s in data["sweeps"].items()
+          for f, c, it, res, e in zip(s["mesh_frequency_hz"], s["converged"], s["iterations"], s["residual"],
+                                      s.get("error", [""] * len(s["converged"]))) if not c and not e]
+    if nc:
+        lines += ["Sweep points that did not converge (their claims read 'not computed'): " + ", ".join(nc) + ".", ""]
     eff = []
     for key, s in data["sweeps"].items():
-        busy = np.nansum(s.get("elapsed_s", [np.nan]))
+        cpu = np.asarray(s.get("cpu_s", [np.nan]), float)
+        use_cpu = bool(np.isfinite(cpu).all())
+        busy = np.nansum(cpu if use_cpu else s.get("elapsed_s", [np.nan]))
         wall = data.get("timing_s", {}).get(f"sweep_rq{key}")
         if busy > 0 and wall and data.get("workers"):
-            eff.append(f"Rq {key} um {busy:.0f} s of point solves in {wall:.0f} s on {data['workers']} workers "
-                       f"({busy / (data['workers'] * wall):.0%})")
+            eff.append(f"Rq {key} um {busy:.0f} s of point solves ({'CPU' if use_cpu else 'wall, inflated on a shared machine'}) "
+                       f"in {wall:.0f} s on {data['workers']} workers ({busy / (data['workers'] * wall):.0%})")
     if eff:
         lines += ["Parallel efficiency (sum of the points' solve times / (workers x sweep wall time)): "
                   + "; ".join(eff) + ".", ""]
