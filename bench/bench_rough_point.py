@@ -4,9 +4,10 @@
     TRIBODYN_BENCH_FREQUENCY=1700 TRIBODYN_BENCH_RQ=0.3 python -m bench rough_point
 
 Slow (about 1-2 hours on one core today), so `python -m bench` without names leaves it out and
-says so. Prints, per Eq. 12 feedback: the residual, the seconds, the EHL time steps, seconds a step,
-Newton iterations a step and how many steps started from the previous feedback's solution; then
-the point's summary against the issue's 15 s target. Writes docs/results/rough_point_<f>hz_rq<rq>.json
+says so. Prints each Eq. 12 residual as it comes (EHL step progress on stderr); at the end, per
+feedback, the EHL seconds, time steps, seconds a step, Newton iterations a step and how many steps
+started from the previous feedback's solution, then the point's summary against the issue's 15 s
+target. Writes docs/results/rough_point_<f>hz_rq<rq>.json
 (summary, residual history, per-feedback figures, cm / Fs / Fr along the last engagement) and a PNG
 of cm, Fs and Fr along the engagement.
 """

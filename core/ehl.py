@@ -812,12 +812,12 @@ class _Solver:
             except ConvergenceError:
                 self.n_warm_fail += 1
         if FB_PREDICT:
-            # the predicted start first; if Newton fails from it, the previous state itself (measured:
-            # one step of a 1450 Hz engagement failed every split from the predicted start, and
-            # converged unsplit from the plain one, on the same solution as its neighbours' runs)
-            # the previous state carried with the rolling speed first: the roughness features and their
-            # pressure move with the surfaces (measured, N = 1024, Rq 0.66 um, 20-step windows: 17.2 ->
-            # 10.5 Newton iterations a step at the pitch point, 17.7 -> 12.3 near the SAP, same solution)
+            # the predicted start: the previous state carried with the surfaces' travel (roughness
+            # features and their pressure move with them; measured, N = 1024, Rq 0.66 um, 20-step
+            # windows: 17.2 -> 10.5 Newton iterations a step at the pitch point, 17.7 -> 12.3 near the
+            # SAP, same solution), its gaps closed. If Newton fails from it, the previous state itself
+            # (measured: one step of a 1450 Hz engagement failed every split from the predicted start
+            # and converged unsplit from the plain one, on the same solution as its neighbours' runs)
             pt, tt = _transport(p, travel_nodes), _transport(theta, travel_nodes)
             pt[0] = pt[-1] = 0.0
             tt[0] = tt[-1] = 1.0
