@@ -279,7 +279,9 @@ class EHLOptions:
     max_dx_m: float = 1.0e-6              # roughness traces resolved (dx <= 1 um by default when rough)
     friction_form: str = "paper"          # "paper": eta*/h Couette (Eq. 7-8, defines cm); "eyring": tau0 asinh
     steps_per_engagement: int = 0         # 0: rule-based (roughness advected one cell a step)
-    linear_solver: str = "auto"           # Newton steps: "dense" LU, "krylov" (banded-preconditioned GMRES), "auto" by N
+    # Newton steps: "dense" LU, "krylov" (banded-preconditioned GMRES), "reuse" (rough: the last dense LU
+    # preconditions GMRES), "auto" by N and the complementarity (core/ehl.py)
+    linear_solver: str = "auto"
     # cavitation and asperity contact: "fischer_burmeister" (mass-conserving JFO cavitation, contacts
     # closed to h_c, one semismooth system), "active_set" (Reynolds cavitation condition, Hu & Zhu's
     # reduced equation in contacts), "auto": fischer_burmeister for rough surfaces, active_set smooth
@@ -290,7 +292,7 @@ class EHLOptions:
         check_range("ehl.max_dx_m", self.max_dx_m, 1e-8, 1e-4, unit="m")
         check_choice("ehl.friction_form", self.friction_form, ("paper", "eyring"))
         check_int("ehl.steps_per_engagement", self.steps_per_engagement, 0, 10**6)
-        check_choice("ehl.linear_solver", self.linear_solver, ("auto", "dense", "krylov"))
+        check_choice("ehl.linear_solver", self.linear_solver, ("auto", "dense", "krylov", "reuse"))
         check_choice("ehl.complementarity", self.complementarity, ("auto", "active_set", "fischer_burmeister"))
 
 

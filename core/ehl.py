@@ -59,8 +59,11 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   complementarity the same way), the phi rows of pressure-branch nodes eliminated (n + k + 1
   unknowns, k gap-branch nodes), and in the dense step also the nodes cavitated at p = 0 (their
   columns have no elastic part: _fb_dense; about half the grid in a rough contact, so the LU is
-  ~8x cheaper), or the same banded-preconditioned GMRES ("auto": Krylov first, dense for the rest
-  of the engagement once GMRES fails in more than 10 % of 20+ steps). First guess of a time step:
+  ~8x cheaper). linear_solver "reuse" (the "auto" choice above KRYLOV_NEWTON_MIN_N nodes): that
+  factorisation is kept and preconditions GMRES (matrix-free, deflection by FFT) in the following
+  Newton iterations and time steps while the gap-branch nodes stay the same and GMRES converges
+  within REUSE_GMRES_MAX iterations (measured: N = 1024, Rq 0.66 um, a 40-step window: 190
+  factorisations instead of 489, 99 instead of 147 ms a step); "krylov": the banded-preconditioned GMRES above. First guess of a time step:
   the previous state carried with the mean surface travel, its interpenetrating gaps closed
   (_close_gaps); in the Eq. 12 loop first the previous feedback's solution of the same step
   (warm_start). Why the formulation: with the
@@ -129,6 +132,8 @@ KRYLOV_NEWTON_RTOL = 1e-7        # GMRES relative residual of a Newton step near
 KRYLOV_NEWTON_RTOL_MAX = 1e-2    # ... and while the steps are large (1e-2 x the last step, in p_H)
 KRYLOV_NEWTON_MAX = 80           # GMRES iterations (x KRYLOV_RESTARTS) before falling back to dense LU
 KRYLOV_RESTARTS = 3
+REUSE_GMRES_MAX = 20             # linear_solver "reuse": GMRES iterations on a reused factorisation before a fresh LU
+REUSE_REFRESH_ITS = 10           # ... and iterations above which it is refreshed at the next Newton step
 DEBUG = False                    # print the Newton iterations (development aid)
 MAX_STEP = 2.0
 DENSE_DEFLECTION_MAX_N = 256     # deflection by the dense Toeplitz product up to this N, by FFT above
@@ -144,8 +149,6 @@ FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
 WARM_MAX_NEWTON = 12             # Newton iterations allowed from a warm-start guess before the usual start (a cold step takes ~10)
-FB_ADAPT_TRIES = 20              # linear_solver "auto", Fischer-Burmeister: after this many Krylov Newton steps ...
-FB_ADAPT_FAILS = 0.1             # ... more than this fraction of GMRES failures switches to dense LU
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
 
@@ -515,6 +518,40 @@ def _gmres(mv, psolve, b, rtol, maxit, restarts):
     return x, total, ok
 
 
+@dataclass(frozen=True)
+class _FBFactor:
+    """A dense factorisation of _fb_step's system (row scales rs) with the cavitated nodes S eliminated
+    (_Solver._fb_dense): the runs' bidiagonal L (sdiag, ssub), their rows J_S after elimination, and the
+    LU of the remaining rows and columns."""
+    n: int
+    G: np.ndarray
+    S: np.ndarray
+    keep: np.ndarray
+    rows: np.ndarray
+    sdiag: np.ndarray
+    ssub: np.ndarray
+    JS: np.ndarray
+    lu: tuple
+    rs: np.ndarray
+
+    def solve(self, r):
+        """x with J x = r (J the scaled system factorised)."""
+        b = np.array(r, dtype=float)
+        if self.S.size:
+            kern.eliminate_runs(_NO_COLUMNS, b, self.S, self.sdiag, self.ssub)
+        x = sla.lu_solve(self.lu, b[self.rows], check_finite=False)
+        if not self.S.size:
+            return x
+        d = np.empty_like(b)
+        d[self.keep] = x[:self.keep.size]
+        d[self.n:] = x[self.keep.size:]
+        d[self.S] = b[self.S] - self.JS @ x
+        return d
+
+
+_NO_COLUMNS = np.zeros((0, 0))
+
+
 class _Solver:
     """Newton / chord iteration for one time step with a reusable LU factorisation.
 
@@ -526,19 +563,20 @@ class _Solver:
                  complementarity: str = "active_set"):
         self.grid, self.lb = grid, lb
         self.complementarity = complementarity
-        # Fischer-Burmeister, "auto": Krylov first, dense LU for the rest of the engagement once GMRES
-        # fails often (measured, 20-step windows: N = 746, Rq 0.3 um Krylov 119 vs dense 171 ms a step;
-        # N = 1024, Rq 0.66 um GMRES fails in most Newton steps, Krylov 1375 vs dense 250-290 ms)
-        self.fb_adaptive = linear_solver == "auto" and complementarity == "fischer_burmeister" \
-            and grid.n > KRYLOV_NEWTON_MIN_N
-        self.fb_krylov_tries = self.fb_krylov_fails = 0
         self.n_warm_fail = 0             # warm-start guesses from which Newton did not converge
         self.warm_used = False
-        self.fb_switch = None            # (GMRES failures, Krylov steps) when "auto" switched to dense LU
         if linear_solver == "auto":
-            krylov = grid.n > KRYLOV_NEWTON_MIN_N
-            linear_solver = "krylov" if krylov else "dense"
+            # Fischer-Burmeister: the reused factorisation (measured, N = 1024, Rq 0.66 um, 40-step window:
+            # dense 147, reuse 99 ms a step, banded Krylov fails in most Newton steps; N = 746,
+            # Rq 0.3 um: dense 192, Krylov 103, reuse 95 ms); active set: banded Krylov
+            big = grid.n > KRYLOV_NEWTON_MIN_N
+            fb = complementarity == "fischer_burmeister"
+            linear_solver = ("reuse" if fb else "krylov") if big else "dense"
         self.krylov_newton = linear_solver == "krylov"
+        # "reuse" (Fischer-Burmeister): the last dense factorisation preconditions GMRES (_fb_reuse)
+        self.lu_reuse = linear_solver == "reuse"
+        self.fb_factor = None
+        self.n_reuse = self.n_reuse_fail = 0
         self.n_gmres = 0
         self.last_step = 1.0
         self.n_fallback = 0
@@ -724,13 +762,8 @@ class _Solver:
         sol = self._fb_krylov(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs) if krylov else None
         if krylov and sol is None:
             self.n_fallback += 1          # GMRES failed: this step by dense LU
-        if krylov and self.fb_adaptive:
-            self.fb_krylov_tries += 1
-            self.fb_krylov_fails += sol is None
-            if self.fb_krylov_tries >= FB_ADAPT_TRIES and self.fb_krylov_fails > FB_ADAPT_FAILS * self.fb_krylov_tries:
-                self.krylov_newton = False    # from the next step on
-                self.fb_adaptive = False
-                self.fb_switch = (self.fb_krylov_fails, self.fb_krylov_tries)
+        if sol is None and self.lu_reuse:
+            sol = self._fb_reuse(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
         if sol is None:
             d, rs = self._fb_dense(ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
         else:
@@ -769,20 +802,61 @@ class _Solver:
         sdiag, ssub = np.empty(n), np.empty(n)
         rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx / st.w, ps, hs, hc,
                               J, sdiag, ssub)
-        b = rhs * rs
         self.n_factor += 1
-        if S.size == 0:
-            x = sla.lu_solve(sla.lu_factor(J, overwrite_a=True, check_finite=False), b, check_finite=False)
-            return x, rs
         # rows of S: L t_S + J[S] x = b[S], L lower bidiagonal (sub-diagonal inside a run only)
-        kern.eliminate_runs(J, b, S, sdiag, ssub)
+        kern.eliminate_runs(J, np.zeros(m), S, sdiag, ssub)
         rows = np.concatenate([keep, np.arange(n, m)])
-        x = sla.lu_solve(sla.lu_factor(J[rows], overwrite_a=True, check_finite=False), b[rows], check_finite=False)
-        d = np.empty(m)
-        d[keep] = x[:keep.size]
-        d[n:] = x[keep.size:]
-        d[S] = b[S] - J[S] @ x
+        f = _FBFactor(n, G.copy(), S, keep, rows, sdiag, ssub, J[S].copy(),
+                      sla.lu_factor(J[rows], overwrite_a=True, check_finite=False), rs)
+        if self.lu_reuse:
+            self.fb_factor = f
+        return f.solve(rhs * rs), rs
+
+    def _fb_reuse(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st: _Step, rhs):
+        """The system of _fb_step by GMRES preconditioned with the last dense factorisation (_FBFactor,
+        of an earlier Newton iteration or time step, in its own row scales). Returns (d, row scales) or
+        None: the gap-branch nodes changed since (bordering the changed ones onto the old
+        factorisation by a Schur complement was measured slower: 184 against 163 ms a step), or GMRES
+        did not converge in REUSE_GMRES_MAX iterations; the caller then factorises afresh. A
+        factorisation that needed more than REUSE_REFRESH_ITS iterations is dropped after the solve."""
+        f = self.fb_factor
+        if f is None or f.n != self.grid.n or not np.array_equal(f.G, G):
+            return None
+        rs = f.rs
+        op = self._fb_operator(ap, ah, tsub, tdiag, a1, b1, G, da, db, st)
+        rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
+        d, its, ok = _gmres(lambda v: op(v) * rs, f.solve, rhs * rs, rtol, REUSE_GMRES_MAX, 1)
+        self.n_gmres += its
+        self.n_fft += its
+        self.n_reuse += 1
+        if not ok or its > REUSE_REFRESH_ITS:
+            self.fb_factor = None
+        if not ok:
+            self.n_reuse_fail += 1
+            return None
         return d, rs
+
+    def _fb_operator(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st: _Step):
+        """The matrix of _fb_step's system as a product (unscaled rows; deflection by FFT)."""
+        grid, n, dx = self.grid, self.grid.n, self.grid.dx
+        ps, hs, hc = self.p_scale, self.h_scale, FB_GAP_SCALE * CONTACT_FILM_M
+        k = G.shape[0]
+        m = n + k + 1
+
+        def mv(v):
+            t, w, z = v[:n], v[n:n + k], v[-1]
+            dp = ps * b1 * t
+            dth = a1 * t
+            if k:
+                dth[G] = w
+            Kdp = grid.deflect(dp)
+            y = np.empty(m)
+            y[:n] = kern.band_apply(ap, dp) + kern.band_apply(ah, Kdp + z * hs) + _theta_apply(tsub, tdiag, dth)
+            if k:
+                y[n:n + k] = da[G] / hc * (Kdp[G] + z * hs) - db[G] * w
+            y[-1] = dx / st.w * dp.sum()
+            return y
+        return mv
 
     def solve_fb(self, p, h0, st: _Step, where: str, max_iter: int | None = None, krylov: bool | None = None,
                  theta=None, travel_nodes: float = 0.0, guess=None):
@@ -963,19 +1037,10 @@ class _Solver:
             s = sla.lu_solve(Slu, r[n:] - D @ y1, check_finite=False)
             return np.concatenate([y1 - Y @ s, s])
 
+        op = self._fb_operator(ap, ah, tsub, tdiag, a1, b1, G, da, db, st)
+
         def mv(v):
-            t, w, z = v[:n], v[n:n + k], v[-1]
-            dp = ps * b1 * t
-            dth = a1 * t
-            if k:
-                dth[G] = w
-            Kdp = grid.deflect(dp)
-            y = np.empty(m)
-            y[:n] = kern.band_apply(ap, dp) + kern.band_apply(ah, Kdp + z * hs) + _theta_apply(tsub, tdiag, dth)
-            if k:
-                y[n:n + k] = da[G] / hc * (Kdp[G] + z * hs) - db[G] * w
-            y[-1] = dx / st.w * dp.sum()
-            return y * rs
+            return op(v) * rs
 
         rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
         d, its, ok = _gmres(mv, psolve, rhs * rs, rtol, KRYLOV_NEWTON_MAX, KRYLOV_RESTARTS)
@@ -1572,9 +1637,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     if switched:
         notes.append(f"{len(switched)} time steps (first: {switched[0]}) failed with every split of the "
                      f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")
-    if solver.fb_switch:
-        notes.append("linear_solver auto: the Krylov Newton steps failed in {} of the first {}; dense LU for the "
-                     "rest of the engagement".format(*solver.fb_switch))
+    if solver.n_warm_fail or solver.n_predict_retry:
+        notes.append(f"first guesses that failed (the step solved from the next start): {solver.n_warm_fail} "
+                     f"warm-start, {solver.n_predict_retry} transported")
     s = kin.engagement_position[0] + (t - t[0]) * kin.mesh_frequency_hz
     return EngagementResult(
         time_s=t, engagement_position=s, sliding_friction_n=out["fs"], rolling_friction_n=out["fr"],

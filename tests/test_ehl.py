@@ -592,22 +592,66 @@ def test_transport_carries_a_profile_downstream_and_keeps_its_mass():
     assert abs(centroid(b) - centroid(a) - 1.5) <= 1e-9
 
 
-def test_auto_linear_solver_switches_to_dense_when_gmres_keeps_failing(monkeypatch):
+def _reuse_case():
     kin = ehl.example_kinematics(3000.0, window=(0.30, 0.305), points=11)
     opts = lambda ls: EHLOptions(grid_points=320, max_dx_m=3e-6, linear_solver=ls)  # noqa: E731
-    rough = Roughness.from_rq(0.3e-6)
+    return kin, opts, Roughness.from_rq(0.3e-6)
+
+
+def test_reused_factorisation_gives_the_dense_engagement_with_fewer_factorisations():
+    kin, opts, rough = _reuse_case()
     dense = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("dense"))
-    calls = []
-    monkeypatch.setattr(ehl._Solver, "_fb_krylov", lambda self, *a: calls.append(1))   # every GMRES solve fails
+    reuse = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
     auto = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("auto"))
-    # Krylov is tried first, and after FB_ADAPT_TRIES failed solves only for the rest of that time
-    # step (measured: 24 calls in all); the note says so
-    assert ehl.FB_ADAPT_TRIES <= len(calls) <= ehl.FB_ADAPT_TRIES + 15
-    assert any("dense LU for the rest of the engagement" in n for n in auto.notes)
-    assert not any("dense LU for the rest" in n for n in dense.notes)
-    # a failed Krylov step is solved by the dense LU: the same engagement as linear_solver "dense"
-    np.testing.assert_allclose(auto.sliding_friction_n, dense.sliding_friction_n, rtol=1e-12, atol=0)
-    np.testing.assert_allclose(auto.mesh_damping_ns_per_m, dense.mesh_damping_ns_per_m, rtol=1e-12, atol=0)
+    # same equations, the linear solves inexact (GMRES to 1e-2 x the last Newton step, down to 1e-7):
+    # Newton's last steps are converged ones (quadratic), so the steps end on the same roots
+    # (measured: Fs 1.5e-12, cm 1e-13, h_min 5e-13 of their peaks); 1e-9 leaves room for round-off
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "h_min_m"):
+        a, b = getattr(reuse, name), getattr(dense, name)
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b)), name
+    # most Newton steps reuse an earlier factorisation (measured: 82 against 248 here)
+    assert reuse.factorizations < 0.6 * dense.factorizations
+    # "auto" above KRYLOV_NEWTON_MIN_N nodes on a rough contact is "reuse"
+    assert auto.grid_points > ehl.KRYLOV_NEWTON_MIN_N
+    np.testing.assert_array_equal(auto.sliding_friction_n, reuse.sliding_friction_n)
+
+
+def test_a_reused_factorisation_that_fails_is_replaced_by_a_fresh_one(monkeypatch):
+    kin, opts, rough = _reuse_case()
+    dense = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("dense"))
+    # GMRES that never converges on a reused factorisation: every Newton step factorises afresh,
+    # and the engagement is the dense one exactly (the fresh factorisation's solve is direct)
+    monkeypatch.setattr(ehl, "REUSE_GMRES_MAX", 1)
+    monkeypatch.setattr(ehl, "KRYLOV_NEWTON_RTOL_MAX", 1e-300)
+    monkeypatch.setattr(ehl, "KRYLOV_NEWTON_RTOL", 1e-300)
+    failing = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
+    assert failing.factorizations == dense.factorizations
+    np.testing.assert_allclose(failing.sliding_friction_n, dense.sliding_friction_n, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(failing.mesh_damping_ns_per_m, dense.mesh_damping_ns_per_m, rtol=1e-12, atol=0)
+
+
+def test_factorisation_solve_inverts_the_newton_matrix():
+    # _FBFactor.solve (the eliminated cavitated runs, then the LU) applied to J x gives x back, for
+    # the system of a rough step with many eliminated nodes
+    kin, opts, rough = _reuse_case()
+    seen = {}
+    orig = ehl._Solver._fb_dense
+
+    def spy(self, *a):
+        out = orig(self, *a)
+        if "f" not in seen and self.fb_factor is not None and self.fb_factor.S.size > 20:
+            seen["f"], seen["args"], seen["op"] = self.fb_factor, a, self._fb_operator(*a[:-1])
+        return out
+
+    ehl._Solver._fb_dense = spy
+    try:
+        ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
+    finally:
+        ehl._Solver._fb_dense = orig
+    f, op = seen["f"], seen["op"]
+    x = np.random.default_rng(1).standard_normal(f.n + f.G.size + 1)
+    y = f.solve(op(x) * f.rs)
+    assert np.max(np.abs(y - x)) <= 1e-8 * np.max(np.abs(x))
 
 
 def test_contact_nodes_carry_the_load_in_the_dry_limit():
