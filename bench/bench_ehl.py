@@ -18,13 +18,17 @@ import argparse
 import cProfile
 import io
 import math
+import os
 import pstats
 import time
 
-import numpy as np
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")     # the figures are for one core: set before numpy loads BLAS
 
-from tribodyn.core import ehl, hertz
-from tribodyn.core.config import Config, EHLOptions, Roughness
+import numpy as np  # noqa: E402
+
+from tribodyn.core import ehl, hertz  # noqa: E402
+from tribodyn.core.config import Config, EHLOptions, Roughness  # noqa: E402
 
 
 def deflection_cost(n: int, repeat: int = 2000) -> float:

@@ -121,6 +121,7 @@ WOODBURY = True                  # node-class changes update the reused LU (rank
 CHORD_RATE = 0.5                 # a reused LU is refreshed when a chord step contracts less than this
 WOODBURY_MAX = 24                # more changed rows than this: refactorise
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
+FB_LINE_SEARCH = 8               # ... Fischer-Burmeister (measured, reduced grid, Rq 0.66 um: 4 trials 38.8, 6 or 8 24.8 Newton iterations a step)
 BDF2 = True                      # second-order squeeze term (backward Euler at the first step and in substeps)
 POLISH_SPLITS = True             # after a split, solve the unsplit step from the substeps' end (advance)
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
@@ -917,13 +918,17 @@ class _Solver:
             mx = max(np.abs(dp).max() / ps, np.abs(dth).max())
             lam = 1.0 if mx < cap else cap / mx
             m0 = np.linalg.norm(resid * rs)
-            for _ in range(LINE_SEARCH):
-                pt, tt = p + lam * dp, theta + lam * dth
-                Ft, rt, dat, dbt, gt = self._fb_system(pt, h0 + lam * dh0, tt, st)
+            for trial in range(FB_LINE_SEARCH):
+                if trial:
+                    lam *= 0.5
+                pt, tt, ht = p + lam * dp, theta + lam * dth, h0 + lam * dh0
+                Ft, rt, dat, dbt, gt = self._fb_system(pt, ht, tt, st)
                 if np.linalg.norm(rt * rs) <= (1.0 - 1e-4 * lam) * m0 or mx * lam < TOL_DP:
                     break
-                lam *= 0.5
-            p, theta, h0 = pt, tt, h0 + lam * dh0
+            # the last trial is taken (its fields are the ones kept: h0 must be that trial's too;
+            # measured: taking h0 half a trial further made the reduced grid's rough steps wander,
+            # 250 Newton iterations a step and 23 of 28 steps split, against 26 and none)
+            p, theta, h0 = pt, tt, ht
             F, resid, da, db, gap = Ft, rt, dat, dbt, gt
             self.last_step = mx
             self.n_iter += 1

@@ -567,20 +567,31 @@ def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution(monkeyp
     raised = q > p
     assert raised.any() and np.allclose(after[raised], hc, rtol=1e-9, atol=0)
     # only the first guess changes: Newton from either start ends on the same solution
-    # (measured 2e-14 relative in p, 16 Newton iterations instead of 19 here; asserted 1e-6, the Newton tolerance is 1e-7 p_H)
+    # (measured 2e-14 relative in p; asserted 1e-6, the Newton tolerance is 1e-7 p_H)
     sols = {}
     for flag in (False, True):
         monkeypatch.setattr(ehl, "FB_PREDICT", flag)
         sols[flag] = S.solve_fb(p.copy(), h0, st, "check", None, False, seen["theta"].copy())
     (pa, h0a, Fa, ita, *_), (pb, h0b, Fb, itb, *_) = sols[False], sols[True]
     assert np.max(np.abs(pa - pb)) <= 1e-6 * pa.max() and abs(h0a - h0b) <= 1e-6 * abs(h0a)
-    assert itb <= ita
     # the start carried with the surfaces' travel over the step (as solve_engagement passes it) ends
-    # there too (measured: the same solution to 1.2e-14, 12 Newton iterations instead of 16)
+    # there too (measured: the same solution to 1.2e-14)
     assert seen["travel"] > 0.1
     pc, h0c, Fc, itc, *_ = S.solve_fb(p.copy(), h0, st, "check", None, False, seen["theta"].copy(), seen["travel"])
     assert np.max(np.abs(pc - pb)) <= 1e-6 * pb.max() and abs(h0c - h0b) <= 1e-6 * abs(h0b)
-    assert itc < itb
+
+
+def test_transported_and_closed_start_saves_newton_iterations_over_a_window(monkeypatch):
+    # counted over the whole rough window (one step's count goes either way by a few iterations):
+    # measured 582 Newton iterations with the transported, gap-closed start, 846 from the previous
+    # state itself (FB_PREDICT off), 1127 with the gaps closed but not transported
+    full = fb_window().newton_iterations.sum()
+    monkeypatch.setattr(ehl, "FB_PREDICT", False)
+    plain = fb_window().newton_iterations.sum()
+    monkeypatch.setattr(ehl, "FB_PREDICT", True)
+    monkeypatch.setattr(ehl, "_transport", lambda a, nodes: a.copy())
+    closed_only = fb_window().newton_iterations.sum()
+    assert full < 0.8 * plain and full < 0.8 * closed_only
 
 
 def test_transport_carries_a_profile_downstream_and_keeps_its_mass():
