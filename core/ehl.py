@@ -149,6 +149,7 @@ FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
+WARM_LOAD_CHANGE = 2e-3          # a step warm-starts only if its load moved less than this since that feedback
 WARM_MAX_NEWTON = 12             # Newton iterations allowed from a warm-start guess before the usual start (a cold step takes ~10)
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
@@ -1205,6 +1206,7 @@ class EngagementStates:
     theta: np.ndarray      # (steps, N)
     h0_m: np.ndarray       # (steps,)
     solved: np.ndarray     # (steps,) bool: in contact and solved by Fischer-Burmeister
+    load_n_per_m: np.ndarray  # (steps,) the step's W_T / b then
 
 
 @dataclass(frozen=True)
@@ -1580,7 +1582,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     keep = None
     if keep_states and fb:
         keep = EngagementStates(np.zeros((nt, grid.n), np.float32), np.ones((nt, grid.n), np.float32),
-                                np.zeros(nt), np.zeros(nt, bool))
+                                np.zeros(nt), np.zeros(nt, bool), np.zeros(nt))
     warm_steps = 0
     for k in range(nt):
         where = f"time step {k} (t = {t[k]:.6e} s)"
@@ -1603,13 +1605,18 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                 p, h0, F = _ramp_roughness(solver, p, h0, F, W[k], REQ[k], U1[k], U2[k], rough, dt, where)
         else:
             guess = None
-            if warm_start is not None and warm_start.solved[k]:
+            # a step whose load moved more than WARM_LOAD_CHANGE starts as usual (measured, reduced grid,
+            # 3000 Hz Rq 0.66 um: after the first feedback the loads move ~1 %, and the failed warm
+            # tries made the second engagement 31 s against the cold 22 s)
+            if warm_start is not None and warm_start.solved[k] and \
+                    abs(W[k] - warm_start.load_n_per_m[k]) <= WARM_LOAD_CHANGE * W[k]:
                 guess = (warm_start.p_pa[k].astype(float), float(warm_start.h0_m[k]), warm_start.theta[k].astype(float))
             p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, theta, m_prev2, guess)
             splits[k] = depth
             warm_steps += solver.warm_used
         if keep is not None and F.theta is not None:
             keep.p_pa[k], keep.theta[k], keep.h0_m[k], keep.solved[k] = p, F.theta, h0, True
+            keep.load_n_per_m[k] = W[k]
         # BDF2 history only across steps that solved their own BDF2 equations (not after the start or
         # a split step that kept its substeps' backward-Euler solution)
         regular = splits[k] == 0 or (polished and polished[-1] == k)

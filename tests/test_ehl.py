@@ -794,3 +794,7 @@ def test_warm_start_from_the_previous_feedback_gives_the_same_engagement_in_fewe
     other = ehl.solve_engagement(nxt, LUB90, rough, GEAR, EHLOptions(grid_points=300, max_dx_m=3e-6),
                                  warm_start=first.states)
     assert other.warm_steps == 0
+    # nor are the states of loads that moved more than WARM_LOAD_CHANGE (the first feedbacks: ~1 %)
+    far = dataclasses.replace(kin, load_n=kin.load_n * (1.0 + 2.0 * ehl.WARM_LOAD_CHANGE))
+    moved = ehl.solve_engagement(far, LUB90, rough, GEAR, opts, warm_start=first.states)
+    assert moved.warm_steps == 0 and not any("warm-start" in n for n in moved.notes)
