@@ -56,7 +56,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   lubricant; backward-Euler squeeze (BDF2 is not positivity preserving: it produced negative
   masses where a node closes within a step); film and boundary shear blended by the same openness
   in the friction sums. One semismooth Newton system (Woloszynski et al. 2015 solve the JFO
-  complementarity the same way), the phi rows of pressure-branch nodes eliminated (n + k + 1
+  complementarity the same way; step cap MAX_STEP p_H, backtracking over at most FB_LINE_SEARCH
+  trials on the scaled residual, the last trial taken whole), the phi rows of pressure-branch nodes eliminated (n + k + 1
   unknowns, k gap-branch nodes), and in the dense step also the nodes cavitated at p = 0 (their
   columns have no elastic part: _fb_dense; about half the grid in a rough contact, so the LU is
   ~8x cheaper). linear_solver "reuse" (the "auto" choice above KRYLOV_NEWTON_MIN_N nodes): that

@@ -55,10 +55,14 @@ def solved():
 # feedback): the assertions below pass unchanged; 3000 Hz Rq 0.3 1.27e-3 6.43e-5 1.29e-6 (23 s,
 # fbx_rms 3.12 N); 3000 Hz Rq 0.66 1.17e-2 8.6e-5 3.1e-5 2.9e-6 CONVERGED in 4 (122 s, fbx_rms 32.01 N,
 # cm_max 58.7 N s/m; `TRIBODYN_BENCH_SET=... python -m bench rough_point` with these settings).
+# Session 7 (the Fischer-Burmeister line search mended, warm start only for loads moved < 2e-3):
+# 3000 Hz Rq 0.66 1.17e-2 6.5e-5 5.1e-6 CONVERGED in 3 (55 s, fbx_rms 32.01 N, cm_max 58.7 N s/m);
+# 1450 Hz Rq 0.3 with Anderson still needs 12 feedbacks (8.6e-6, 411 s beside other runs).
 # With the active set (session 3) only 2150, 3000 Hz Rq 0.3 and 1700 Hz 30 C converged: its rough
 # discrete problem had several solutions (nodes held at p = 0 between interpenetrating surfaces),
-# so the EHL map jumped. Rq 0.66 is left out of the suite (10 min a point at 3000 Hz; 1700 Hz fails:
-# the reduced grid's 8 um cells are too coarse for it).
+# so the EHL map jumped. Rq 0.66 enters at 3000 Hz (55 s, 3 feedbacks, since the line search of the
+# Fischer-Burmeister Newton was mended; 10 min before); at 1700 Hz it does not converge in 12
+# feedbacks (1.5e-3, 429 s: the resonance, docs/report-rough).
 #
 # So: the rough point the plain loop cannot converge runs with Anderson acceleration; the suite
 # allows it 6 feedbacks (35 s each) of the 12 it needs, so it is a strict xfail for convergence
@@ -121,7 +125,7 @@ class CoupledPoints:
 
 
 # the points the tests below reach today, slowest first (others are submitted when asked for)
-EAGER = [(1450.0, 0.3), (1700.0, 0.3), (2150.0, 0.3), (3000.0, 0.3), (1700.0, 0.3, 60.0),
+EAGER = [(1450.0, 0.3), (3000.0, 0.66), (1700.0, 0.3), (2150.0, 0.3), (3000.0, 0.3), (1700.0, 0.3, 60.0),
          (1700.0, 0.3, 30.0), (1700.0, 0.0), (3000.0, 0.0)]
 
 
@@ -141,6 +145,7 @@ def points():
 @pytest.mark.parametrize("f_hz, rq_um, t_c", [
     (1450.0, 0.0, 90.0), (2150.0, 0.0, 90.0), (3000.0, 0.0, 90.0),
     (1700.0, 0.3, 30.0), (1700.0, 0.3, 60.0), (1700.0, 0.3, 90.0), (2150.0, 0.3, 90.0), (3000.0, 0.3, 90.0),
+    (3000.0, 0.66, 90.0),
     pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3, Anderson: 6 feedbacks allowed, "
                                                       "converges at the 12th (8.6e-6, measured); the plain "
                                                       "loop stalls at 2.7e-3 .. 2.9e-3")),
@@ -162,12 +167,14 @@ def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
 
 def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
     smooth = points.converged(3000.0, 0.0).summary()["cm_max_ns_per_m"]
-    rough = points.converged(3000.0, 0.3).summary()["cm_max_ns_per_m"]
-    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured at Rq 0.3 (Rq
-    # 0.66, outside the suite, above: 58.8 N s/m, 16x): 79.7 vs 3.76 N s/m (21x): the films of 5-10 nm between the
-    # asperities and the contacts dominate Eq. 10c's sum of eta*/h. (The smooth value is 25x below
-    # the paper's, docs/report.) Asserted: rough at least 5x smooth
-    assert rough > 5.0 * smooth, (rough, smooth)
+    rough = {rq: points.converged(3000.0, rq).summary()["cm_max_ns_per_m"] for rq in (0.3, 0.66)}
+    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured: Rq 0.3 79.7,
+    # Rq 0.66 58.7 vs smooth 3.76 N s/m (21x, 16x): the films of 5-10 nm between the asperities and
+    # the contacts dominate Eq. 10c's sum of eta*/h; on this grid cm does not grow from Rq 0.3 to
+    # 0.66 (more of the load on contacts, which Eq. 10c's film sum leaves out). (The smooth value is
+    # 25x below the paper's, docs/report.) Asserted: rough at least 5x smooth, both roughnesses
+    for rq, cm in rough.items():
+        assert cm > 5.0 * smooth, (rq, cm, smooth)
 
 
 def test_fbx_at_1700hz_rises_with_roughness(points):

@@ -67,8 +67,15 @@ def test_rough_sweeps_on_fewer_frequencies_are_compared_at_the_same_frequency():
     assert rows["Fbx rms primary resonance near 1700 Hz (Rq 0.66)"]["pass"] is True
     # a rough point that did not converge is 'not computed', not a failed claim
     data["sweeps"]["0.66"]["converged"][2] = 0.0           # 1700 Hz
-    rows = _by_name(claims(data))
+    all_rows = claims(data)
+    rows = _by_name(all_rows)
     assert rows["Fbx rms at 1700 Hz rises with roughness"]["pass"] is None
+    # nor is the resonance located among the others (the missing point may be the peak)
+    assert rows["Fbx rms primary resonance near 1700 Hz (Rq 0.66)"]["pass"] is None
+    # the DTE overlap still reads the converged frequencies; every claim appears once
+    assert rows["Roughness curves of DTE rms nearly overlap"]["pass"] is not None
+    names = [r["claim"] for r in all_rows]
+    assert len(names) == len(set(names))
 
 
 def test_an_interrupted_report_reuses_only_matching_sweeps():

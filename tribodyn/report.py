@@ -47,20 +47,19 @@ PLANS = {
     # computes the smooth surfaces only, at the paper's resolution (about 10 min on 2 cores).
     "smooth": Plan(100.0, {}, "smooth surfaces only, paper resolution: 100 Hz steps, 1024 EHL nodes, "
                    "256 positions a cycle", (0.0,), False),
-    # The rough half on the reduced grid of tests/test_coupling.py, where the rough loop was measured
-    # to converge (Rq 0.3 um at 1450-3000 Hz; 1450 Hz only with Anderson, hence stated here).
-    # Not the paper's resolution: 8 um cells against the 1 um the roughness needs (issue 4).
-    # Rough points below 1100 Hz cost 25-40 min each there (measured, Rq 0.3: 500 Hz 2374 s and not
-    # converged in 12 feedbacks, 800 Hz 1490 s), so the rough sweeps start at 1100 Hz, the 30 / 60 C
-    # ones cover the 1700 Hz resonance only. Rq 0.66 points cost about 10 min each on this grid and
-    # 1400 and 1700 Hz did not converge (measured in an interrupted run), so Rq 0.66 enters through
-    # the 3000 Hz time histories only (the claims on the Rq 0.66 sweep read "not computed").
+    # The rough half on the reduced grid of tests/test_coupling.py. Not the paper's resolution: 8 um
+    # cells against the 1 um the roughness needs (issue 4). Since the Fischer-Burmeister line search
+    # was mended (session 7) a rough point costs about a minute there (3000 Hz Rq 0.66: 55 s, was
+    # 10 min); the ones near the 1700 Hz resonance take the 12 feedbacks and may not converge
+    # (Rq 0.66 at 1700 Hz: 1.5e-3 after 12, 429 s). Rough points below 1100 Hz are the expensive
+    # ones (measured before the mend, Rq 0.3: 500 Hz 2374 s, 800 Hz 1490 s), so the rough sweeps
+    # start at 1100 Hz and the 30 / 60 C ones cover the 1700 Hz resonance.
     "rough": Plan(300.0, {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
                           "coupling.acceleration": "anderson", "coupling.max_iterations": 12},
-                  "smooth and Rq 0.3 um sweeps on the reduced grid: 300 Hz steps (Rq 0.3 from 1100 Hz; 30 and 60 C "
-                  "at 1400, 1700, 2000 Hz), Rq 0.66 um at 3000 Hz only; 128 EHL nodes (dx <= 8 um), 64 positions "
-                  "a cycle, Anderson-accelerated Eq. 12 loop (depth 2), at most 12 feedbacks",
-                  (0.0, 0.3), True, rough_from_hz=1100.0, temperature_hz=(1400.0, 1700.0, 2000.0),
+                  "reduced grid, 300 Hz steps: smooth 500-3500 Hz, Rq 0.3 and 0.66 um 1100-3500 Hz, 30 and 60 C "
+                  "(Rq 0.3) at 1400, 1700, 2000 Hz; 128 EHL nodes (dx <= 8 um), 64 positions a cycle, "
+                  "Anderson-accelerated Eq. 12 loop (depth 2), at most 12 feedbacks",
+                  (0.0, 0.3, 0.66), True, rough_from_hz=1100.0, temperature_hz=(1400.0, 1700.0, 2000.0),
                   rough_history_hz=(3000.0,)),
 }
 
@@ -196,16 +195,17 @@ def claims(data: dict) -> list[dict]:
         out.append({"claim": claim, "tribodyn": value, "paper": expected, "tolerance": tol, "pass": bool(ok)})
 
     def section(fn, names):
+        """fn adds its claims; if it stops for missing data, the names it did not reach read 'not computed'."""
+        start = len(out)
         try:
             fn()
-        except NotComputed as exc:
+        except (NotComputed, KeyError) as exc:
+            why = exc.args[0] if isinstance(exc, NotComputed) else "plan without these surfaces/temperatures"
+            done = [r["claim"] for r in out[start:]]
             for n in names:
-                out.append({"claim": n, "tribodyn": f"not computed ({exc.args[0]})",
-                            "paper": "", "tolerance": "", "pass": None})
-        except KeyError:
-            for n in names:
-                out.append({"claim": n, "tribodyn": "not computed (plan without these surfaces/temperatures)",
-                            "paper": "", "tolerance": "", "pass": None})
+                if not any(c.startswith(n) for c in done):
+                    out.append({"claim": n, "tribodyn": f"not computed ({why})",
+                                "paper": "", "tolerance": "", "pass": None})
 
     def known(values, what):
         """The values a claim compares; a failed point (NaN) makes the claim 'not computed', not failed."""
@@ -243,7 +243,7 @@ def claims(data: dict) -> list[dict]:
         i = int(np.argmin(np.abs(np.asarray(rows["mesh_frequency_hz"]) - f0)))
         return float(_converged(rows, key)[i])
 
-    def roughness_sweeps():
+    def dte_overlap():
         f_r = np.asarray(sw["0.66"]["mesh_frequency_hz"])
         d0 = np.array([at(sm, "dte_rms_m", f) for f in f_r])
         d2 = _converged(sw["0.66"], "dte_rms_m")
@@ -255,15 +255,26 @@ def claims(data: dict) -> list[dict]:
         add("Roughness curves of DTE rms nearly overlap",
             f"max rel. difference {spread:.1%} ({int(both.sum())} of {both.size} frequencies converged)",
             "nearly overlap", "< 10%", spread < 0.10)
-        fpx, _ = _peak(sw["0.66"]["mesh_frequency_hz"], _converged(sw["0.66"], "fbx_rms_n"), 1000, 2600)
+
+    def rough_resonance():
+        rows = sw["0.66"]
+        f_r = np.asarray(rows["mesh_frequency_hz"])
+        win = (f_r >= 1000) & (f_r <= 2600)
+        fbx = _converged(rows, "fbx_rms_n")
+        # a point of the window that did not converge may be the peak: no location then
+        known(fbx[win], "Fbx of the Rq 0.66 sweep at 1000-2600 Hz")
+        fpx, _ = _peak(f_r, fbx, 1000, 2600)
         add("Fbx rms primary resonance near 1700 Hz (Rq 0.66)", f"{fpx:.0f} Hz", "1700 Hz", "+-max(5%, one step)",
             near(fpx, 1700))
+
+    def fbx_rises():
         v = known([at(sw[k], "fbx_rms_n") for k in ("0.0", "0.3", "0.66")], "Fbx at 1700 Hz")
         add("Fbx rms at 1700 Hz rises with roughness", " < ".join(f"{x:.1f}" for x in v) + " N",
             "smooth < 0.3 < 0.66", "strict order", v[0] < v[1] < v[2])
 
-    section(roughness_sweeps, ["Roughness curves of DTE rms nearly overlap", "Fbx rms primary resonance near 1700 Hz",
-                               "Fbx rms at 1700 Hz rises with roughness"])
+    section(dte_overlap, ["Roughness curves of DTE rms nearly overlap"])
+    section(rough_resonance, ["Fbx rms primary resonance near 1700 Hz (Rq 0.66)"])
+    section(fbx_rises, ["Fbx rms at 1700 Hz rises with roughness"])
     fpx_s, _ = _peak(sm["mesh_frequency_hz"], sm["fbx_rms_n"], 1000, 2600)
     add("Fbx rms primary resonance near 1700 Hz (smooth)", f"{fpx_s:.0f} Hz", "1700 Hz", "+-max(5%, one step)",
         near(fpx_s, 1700))
