@@ -301,9 +301,15 @@ for node_name, name, kind, value in json.loads(sys.argv[1]):
     assert s.wait_for_service(timeout_sec=60) and g.wait_for_service(timeout_sec=60), node_name
 
     def call(cli, req):
-        f = cli.call_async(req)
-        rclpy.spin_until_future_complete(node, f, timeout_sec=30)
-        return f.result()
+        # a request sent just after discovery can go unanswered (the server's reply writer not yet
+        # matched to this client: seen once in CI under load); the test is about the answer, so ask again
+        for _ in range(3):
+            f = cli.call_async(req)
+            rclpy.spin_until_future_complete(node, f, timeout_sec=20)
+            if f.result() is not None:
+                return f.result()
+            cli.remove_pending_request(f)
+        raise SystemExit(f"{node_name}: no answer from {cli.service_name} in 3 tries of 20 s")
     def get():
         values = call(g, GetParameters.Request(names=[name])).values
         if not values:
