@@ -18,12 +18,12 @@ import argparse
 import cProfile
 import io
 import math
-import os
 import pstats
 import time
 
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")     # the figures are for one core: set before numpy loads BLAS
+from tribodyn.core.threads import one_blas_thread
+
+one_blas_thread()     # the figures are for one core: before numpy loads BLAS
 
 import numpy as np  # noqa: E402
 

@@ -809,7 +809,7 @@ class _Solver:
         # rows of S: L t_S + J[S] x = b[S], L lower bidiagonal (sub-diagonal inside a run only)
         kern.eliminate_runs(J, np.zeros(m), S, sdiag, ssub)
         rows = np.concatenate([keep, np.arange(n, m)])
-        f = _FBFactor(n, G.copy(), S, keep, rows, sdiag, ssub, J[S].copy(),
+        f = _FBFactor(n, G, S, keep, rows, sdiag, ssub, J[S],
                       sla.lu_factor(J[rows], overwrite_a=True, check_finite=False), rs)
         if self.lu_reuse:
             self.fb_factor = f
@@ -823,7 +823,7 @@ class _Solver:
         did not converge in REUSE_GMRES_MAX iterations; the caller then factorises afresh. A
         factorisation that needed more than REUSE_REFRESH_ITS iterations is dropped after the solve."""
         f = self.fb_factor
-        if f is None or f.n != self.grid.n or not np.array_equal(f.G, G):
+        if f is None or not np.array_equal(f.G, G):
             return None
         rs = f.rs
         op = self._fb_operator(ap, ah, tsub, tdiag, a1, b1, G, da, db, st)

@@ -18,6 +18,7 @@ import numpy as np
 
 from .config import Config
 from .coupling import solve_coupled
+from .threads import BLAS_THREAD_VARIABLES, one_blas_thread  # noqa: F401 (BLAS_THREAD_VARIABLES: for callers)
 from .errors import ConvergenceError, InputError
 from .sweep import SweepResult, restart_state, run_sweep, uncoupled_point, with_frequency
 
@@ -46,16 +47,12 @@ def coupled_point(cfg: Config, initial_state=None, keep_failures: bool = False):
         return FailedPoint(cfg, str(exc))
 
 
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
 def default_executor(max_workers: int | None = None) -> Executor:
     """A process pool whose workers use one BLAS thread each (unless the user set these variables):
     the points already run in parallel, and multithreaded OpenBLAS in 2 workers on 2 cores made two
     rough feedbacks 40x slower (measured: 100 s instead of 2.4 s). Spawned, not forked, because
     OpenBLAS reads the variables when it loads; the workers inherit them from this process."""
-    for name in BLAS_THREAD_VARIABLES:
-        os.environ.setdefault(name, "1")
+    one_blas_thread()
     return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
                                mp_context=multiprocessing.get_context("spawn"))
 
