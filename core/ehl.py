@@ -579,7 +579,6 @@ class _Solver:
         # "reuse" (Fischer-Burmeister): the last dense factorisation preconditions GMRES (_fb_reuse)
         self.lu_reuse = linear_solver == "reuse"
         self.fb_factor = None
-        self.n_reuse = self.n_reuse_fail = 0
         self.n_gmres = 0
         self.last_step = 1.0
         self.n_fallback = 0
@@ -831,13 +830,9 @@ class _Solver:
         d, its, ok = _gmres(lambda v: op(v) * rs, f.solve, rhs * rs, rtol, REUSE_GMRES_MAX, 1)
         self.n_gmres += its
         self.n_fft += its
-        self.n_reuse += 1
         if not ok or its > REUSE_REFRESH_ITS:
             self.fb_factor = None
-        if not ok:
-            self.n_reuse_fail += 1
-            return None
-        return d, rs
+        return (d, rs) if ok else None
 
     def _fb_operator(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st: _Step):
         """The matrix of _fb_step's system as a product (unscaled rows; deflection by FFT)."""

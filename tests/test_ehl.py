@@ -641,7 +641,7 @@ def test_a_reused_factorisation_that_fails_is_replaced_by_a_fresh_one(monkeypatc
     np.testing.assert_allclose(failing.mesh_damping_ns_per_m, dense.mesh_damping_ns_per_m, rtol=1e-12, atol=0)
 
 
-def test_factorisation_solve_inverts_the_newton_matrix():
+def test_factorisation_solve_inverts_the_newton_matrix(monkeypatch):
     # _FBFactor.solve (the eliminated cavitated runs, then the LU) applied to J x gives x back, for
     # the system of a rough step with many eliminated nodes
     kin, opts, rough = _reuse_case()
@@ -651,14 +651,12 @@ def test_factorisation_solve_inverts_the_newton_matrix():
     def spy(self, *a):
         out = orig(self, *a)
         if "f" not in seen and self.fb_factor is not None and self.fb_factor.S.size > 20:
-            seen["f"], seen["args"], seen["op"] = self.fb_factor, a, self._fb_operator(*a[:-1])
+            seen["f"], seen["op"] = self.fb_factor, self._fb_operator(*a[:-1])
         return out
 
-    ehl._Solver._fb_dense = spy
-    try:
-        ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
-    finally:
-        ehl._Solver._fb_dense = orig
+    monkeypatch.setattr(ehl._Solver, "_fb_dense", spy)
+    ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
+    monkeypatch.undo()
     f, op = seen["f"], seen["op"]
     x = np.random.default_rng(1).standard_normal(f.n + f.G.size + 1)
     y = f.solve(op(x) * f.rs)
