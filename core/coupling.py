@@ -36,11 +36,14 @@ def dynamics_step(cfg: Config, lubrication: PairLubrication | None, previous=Non
 def ehl_step(cfg: Config, kin: PairKinematics, snapshots: int = 0, progress=None, previous=None):
     """One transient EHL engagement -> (EngagementResult, PairLubrication on the dynamics' grid).
     previous: the last feedback's EngagementResult; its per-step solutions are the first guesses
-    (a rough engagement's steps then take a few Newton iterations instead of ~10; same equations)."""
+    (a rough engagement's steps then take a few Newton iterations instead of ~10; same equations), and
+    its grid and time steps are kept (EngagementDiscretization): the loop iterates one discrete map."""
     from .ehl import solve_engagement
     warm = None if previous is None else previous.states
+    disc = None if previous is None else previous.discretization
     eng = solve_engagement(kin, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl,
-                           snapshots=snapshots, progress=progress, warm_start=warm, keep_states=True)
+                           snapshots=snapshots, progress=progress, warm_start=warm, keep_states=True,
+                           discretization=disc)
     return eng, eng.to_lubrication(kin.engagement_position)
 
 

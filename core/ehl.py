@@ -2,7 +2,7 @@
 
 Public API (the coupling code and the ROS nodes call exactly these):
     solve_engagement(kin, lub, roughness, gear, options, snapshots=0, progress=None, warm_start=None,
-                     keep_states=False) -> EngagementResult
+                     keep_states=False, discretization=None) -> EngagementResult
     solve_steady_smooth(load_per_width_n_per_m, radius_m, rolling_speed_m_s, slide_roll, lub, gear, options)
         -> SteadyEHLResult
     EngagementResult.to_lubrication(s_grid) -> PairLubrication
@@ -76,7 +76,12 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   over ROUGH_RAMP pseudo-steps of the rule time step.
 - Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
   cell a step); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the load, radii and speeds change).
-  options.steps_per_engagement > 0 overrides both.
+  options.steps_per_engagement > 0 overrides both. In the Eq. 12 loop a feedback keeps the previous
+  feedback's grid and time steps (EngagementDiscretization) while amax and max|u| dt / dx stay within
+  DISCRETIZATION_MARGIN, so that the loop iterates one discrete map.
+- Roughness placement: the material under x at time t is xi_j = x - x_left + off_j - X_j(t), off_j the
+  nominal travel int u_jk dt (+ TRAVEL_MARGIN): the start of contact meets the same material whatever
+  the vibration, and a step depends only on the speeds up to it.
 - Friction (Eq. 7-10, Eq. 10b read F2 = cm[...] + Fs + Fr), per pair, A = dx * face width; viscous
   sums over film nodes only, boundary shear mu_b p over contact nodes only (Eq. 9 remark);
   the boundary shear carries the sign of the sliding (u2 - u1):
@@ -150,6 +155,8 @@ FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
+DISCRETIZATION_MARGIN = 0.1      # a later Eq. 12 feedback keeps the grid and time steps while amax and max|u| stay within 10 %
+TRAVEL_MARGIN = 0.02             # roughness anchored with the nominal surface travel + 2 % (the vibratory part is ~1e-3 of it)
 WARM_LOAD_CHANGE = 2e-3          # a step warm-starts only if its load moved less than this since that feedback
 WARM_MAX_NEWTON = 12             # Newton iterations allowed from a warm-start guess before the usual start (a cold step takes ~10)
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
@@ -1206,6 +1213,23 @@ class EngagementStates:
 
 
 @dataclass(frozen=True)
+class EngagementDiscretization:
+    """The grid and time steps of an engagement, handed to the next Eq. 12 feedback
+    (solve_engagement(discretization=...)) so that the loop's EHL map is one discrete map: chosen afresh
+    each feedback, the rule's step count (ceil(T max|u| / dx)) and the domain (amax of the peak load)
+    moved with the dynamics (measured, 2900 Hz Rq 0.66 um, reduced grid: 1158, 1135, 1137, 1138, 1137
+    steps in the first five feedbacks), which resampled the time history at every feedback, jumped the
+    outputs by the discretisation error and made every warm start unusable."""
+    amax_m: float            # half-width defining the domain -2.5 amax .. 1.5 amax
+    grid_points: int
+    steps: int               # time intervals of the engagement
+    t_start_s: float
+    t_end_s: float
+    rough: bool
+    options_key: tuple       # (grid_points, max_dx_m, steps_per_engagement) of the EHLOptions that chose it
+
+
+@dataclass(frozen=True)
 class EngagementResult:
     """One engagement from SAP to tip, at the EHL time steps (native resolution)."""
     time_s: np.ndarray
@@ -1239,6 +1263,7 @@ class EngagementResult:
     complementarity: str = "active_set"     # the cavitation/contact formulation used (EHLOptions)
     states: EngagementStates | None = None  # with keep_states: every step's solution (warm_start of the next)
     warm_steps: int = 0                     # steps whose Newton started from warm_start and converged there
+    discretization: EngagementDiscretization | None = None   # to hand to the next feedback
 
     def to_lubrication(self, s_grid) -> PairLubrication:
         """cm, Fs, Fr resampled (linearly) onto the dynamics' engagement positions s_grid."""
@@ -1380,6 +1405,36 @@ def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions)
     return t0 + np.linspace(0.0, T, n + 1)
 
 
+def _travel(u, t):
+    """int u dt from t[0] (trapezoid)."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (u[1:] + u[:-1]) * np.diff(t))])
+
+
+def _options_key(options: EHLOptions) -> tuple:
+    return (options.grid_points, options.max_dx_m, options.steps_per_engagement)
+
+
+def _discretization_fits(d: EngagementDiscretization | None, kin: PairKinematics, rough: bool, amax: float,
+                         options: EHLOptions) -> tuple[bool, str]:
+    """(True, "") if the previous feedback's grid and time steps serve this engagement, else (False, why)."""
+    if d is None:
+        return False, ""
+    t0, t1 = float(kin.time_s[0]), float(kin.time_s[-1])
+    if d.rough != rough or d.options_key != _options_key(options):
+        return False, "other roughness or EHL options"
+    if abs(t0 - d.t_start_s) > 1e-9 * abs(t1) or abs(t1 - d.t_end_s) > 1e-9 * abs(t1):
+        return False, "another engagement time span"
+    if not (d.amax_m / (1.0 + DISCRETIZATION_MARGIN) <= amax <= d.amax_m * (1.0 + DISCRETIZATION_MARGIN)):
+        return False, f"amax {amax:.4g} m against {d.amax_m:.4g} m"
+    if rough:
+        dx = 4.0 * d.amax_m / (d.grid_points - 1)
+        umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
+        travel = umax * (t1 - t0) / d.steps / dx
+        if travel > 1.0 + DISCRETIZATION_MARGIN:
+            return False, f"the roughness would move {travel:.3f} cells a step"
+    return True, ""
+
+
 def _ramp_roughness(solver, p, h0, F, w, req, u1, u2, rough, dt, where):
     """Fade the roughness in over ROUGH_RAMP pseudo-steps of dt. A failing pseudo-step is reached by
     2, 4, ... substeps, and then its own equations are solved from their end, as in a split time step:
@@ -1414,7 +1469,7 @@ def _ramp_roughness(solver, p, h0, F, w, req, u1, u2, rough, dt, where):
 
 def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughness, gear: GearPair,
                      options: EHLOptions, snapshots: int = 0, progress=None, warm_start: EngagementStates | None = None,
-                     keep_states: bool = False) -> EngagementResult:
+                     keep_states: bool = False, discretization: EngagementDiscretization | None = None) -> EngagementResult:
     """One transient engagement from SAP to tip (see the module doc for the scheme).
 
     snapshots: number of time steps (evenly spaced) at which p(x), h(x) are kept.
@@ -1423,7 +1478,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     warm_start: the states of an engagement on the same time steps and grid (the previous Eq. 12
     feedback): each step's Newton starts there first, then, if it does not converge in
     WARM_MAX_NEWTON iterations, as without it. Only the first guess changes, not the equations;
-    states of another shape are ignored."""
+    states of another shape are ignored.
+    discretization: the previous feedback's (result.discretization): its grid and time steps are kept
+    while this engagement's amax and max |u| dt / dx stay within DISCRETIZATION_MARGIN of what they
+    allow and the options are the same (else chosen afresh, and said so in notes)."""
     t_start = time.perf_counter()
     if snapshots < 0:
         raise InputError("snapshots", snapshots, ">= 0")
@@ -1446,12 +1504,20 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         if need > n:
             notes.append(f"grid_points raised from {n} to {need} so that dx <= max_dx_m = {options.max_dx_m:g} m")
             n = need
+    kept, why = _discretization_fits(discretization, kin, is_rough, amax, options)
+    if kept:
+        amax, n = discretization.amax_m, discretization.grid_points
+        notes[:] = [f"grid and time steps of the previous feedback kept (amax {amax:.6g} m, {n} nodes, "
+                    f"{discretization.steps} steps)"]
+    elif discretization is not None:
+        notes.append(f"grid and time steps chosen afresh: {why}")
     grid = Grid(amax, n, ep)
     lb = _Lub.of(lub)
     complementarity = options.complementarity
     if complementarity == "auto":
         complementarity = "fischer_burmeister" if is_rough else "active_set"
-    t = _time_grid(kin, grid.dx, is_rough, options)
+    t = (kin.time_s[0] + np.linspace(0.0, kin.time_s[-1] - kin.time_s[0], discretization.steps + 1) if kept
+         else _time_grid(kin, grid.dx, is_rough, options))
     nt = t.shape[0]
     dt = float(t[1] - t[0])
     tk = kin.time_s
@@ -1464,21 +1530,27 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     U2k = np.interp(t, tk, kin.u2_kinematic_m_s)
     REQ = R1 * R2 / (R1 + R2)
     # surface travel X_j(t) = int u_j dt (trapezoid)
-    X1 = np.concatenate([[0.0], np.cumsum(0.5 * (U1[1:] + U1[:-1]) * np.diff(t))])
-    X2 = np.concatenate([[0.0], np.cumsum(0.5 * (U2[1:] + U2[:-1]) * np.diff(t))])
+    X1 = _travel(U1, t)
+    X2 = _travel(U2, t)
+    # The material under x at t is xi = x - x_left + off_j - X_j(t): anchored at the start of contact
+    # (the SAP's material) by the nominal travel, which the dynamics does not change, so a feedback's
+    # vibration moves the roughness only by its own displacement (anchored at the end, as before, the
+    # whole pattern shifted with the engagement's total travel)
+    off1 = max(_travel(U1k, t)[-1] * (1.0 + TRAVEL_MARGIN), 0.0) + 2.0 * grid.dx
+    off2 = max(_travel(U2k, t)[-1] * (1.0 + TRAVEL_MARGIN), 0.0) + 2.0 * grid.dx
+    if is_rough and (X1.max() > off1 or X2.max() > off2):
+        notes.append("surface travel exceeds the nominal travel by more than TRAVEL_MARGIN: roughness re-anchored")
+        off1, off2 = max(off1, X1.max() + 2.0 * grid.dx), max(off2, X2.max() + 2.0 * grid.dx)
     profiles = None
     if is_rough:
-        length = (grid.x[-1] - grid.x[0]) + max(abs(X1[-1]), abs(X2[-1])) + 4 * grid.dx
+        length = (grid.x[-1] - grid.x[0]) + max(off1, off2) + 4 * grid.dx
         profiles = surface_profiles(roughness, length, grid.dx)
-    x_rel = grid.x - grid.x[0]   # material coordinate at t = 0: xi = x - x_left
-
-    off1 = X1[-1] if X1[-1] > 0 else 0.0
-    off2 = X2[-1] if X2[-1] > 0 else 0.0
+    x_rel = grid.x - grid.x[0]
 
     def rough_at(x1, x2):
         if profiles is None:
             return np.zeros(grid.n)
-        # surface j's material point under x after travelling X_j: xi = x - x_left - X_j (+ offset, xi >= 0)
+        # surface j's material point under x after travelling X_j: xi = x - x_left - X_j + off_j >= 0
         return profiles[0].at(x_rel - x1 + off1) + profiles[1].at(x_rel - x2 + off2)
 
     def full_step(k, m_prev, m_prev2):
@@ -1658,7 +1730,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         snapshot_p_pa=np.array(snap_p) if snap_p else np.zeros((0, grid.n)),
         snapshot_h_m=np.array(snap_h) if snap_h else np.zeros((0, grid.n)),
         friction_power_w=out["power"], step_splits=splits, notes=tuple(notes), elapsed_s=time.perf_counter() - t_start,
-        factorizations=solver.n_factor, complementarity=complementarity, states=keep, warm_steps=warm_steps)
+        factorizations=solver.n_factor, complementarity=complementarity, states=keep, warm_steps=warm_steps,
+        discretization=EngagementDiscretization(amax, grid.n, nt - 1, float(t[0]), float(t[-1]), is_rough,
+                                                _options_key(options)))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -796,3 +796,54 @@ def test_warm_start_from_the_previous_feedback_gives_the_same_engagement_in_fewe
     far = dataclasses.replace(kin, load_n=kin.load_n * (1.0 + 2.0 * ehl.WARM_LOAD_CHANGE))
     moved = ehl.solve_engagement(far, LUB90, rough, GEAR, opts, warm_start=first.states)
     assert moved.warm_steps == 0 and not any("warm-start" in n for n in moved.notes)
+
+
+def test_the_next_feedback_keeps_the_grid_and_time_steps_while_they_fit():
+    # chosen afresh, the rule's step count ceil(T max|u| / dx) and the domain (amax of the peak load)
+    # moved with every feedback's dynamics (1137 <-> 1138 steps at 2900 Hz Rq 0.66 um), so the loop's
+    # EHL map jumped by the discretisation error and no warm start matched
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
+    opts = EHLOptions(grid_points=256, max_dx_m=3e-6)
+    rough = Roughness.from_rq(0.3e-6)
+    first = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts, keep_states=True)
+    d = first.discretization
+    assert d.steps == first.time_s.shape[0] - 1 and d.grid_points == first.grid_points and d.rough
+    # 3 % more load (amax +1.5 %) and 8 % faster surfaces: fresh, both would change ...
+    nxt = dataclasses.replace(kin, load_n=kin.load_n * 1.03, u1_m_s=kin.u1_m_s * 1.08, u2_m_s=kin.u2_m_s * 1.08)
+    fresh = ehl.solve_engagement(nxt, LUB90, rough, GEAR, opts)
+    assert fresh.time_s.shape[0] != first.time_s.shape[0] and fresh.dx_m != first.dx_m
+    # ... handed the discretisation, the engagement keeps it (and so a warm start's states fit)
+    kept = ehl.solve_engagement(nxt, LUB90, rough, GEAR, opts, discretization=d)
+    assert np.array_equal(kept.time_s, first.time_s) and np.array_equal(kept.x_m, first.x_m)
+    assert kept.discretization == d and any("kept" in n for n in kept.notes)
+    assert np.max(np.abs(kept.load_balance_error[kept.in_contact])) < 1e-6
+    # beyond DISCRETIZATION_MARGIN (here amax + 14 %) it is chosen afresh, and said so
+    far = dataclasses.replace(kin, load_n=kin.load_n * 1.3)
+    other = ehl.solve_engagement(far, LUB90, rough, GEAR, opts, discretization=d)
+    assert other.dx_m != first.dx_m and any("chosen afresh" in n and "amax" in n for n in other.notes)
+    # smooth: the time steps depend only on the time span, the grid on amax
+    sm = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=4))
+    sm2 = ehl.solve_engagement(dataclasses.replace(kin, load_n=kin.load_n * 1.03), LUB90, Roughness(), GEAR,
+                               small_opts(steps_per_engagement=4), discretization=sm.discretization)
+    assert np.array_equal(sm2.x_m, sm.x_m)
+    # a rough discretisation does not serve a smooth engagement, nor other options
+    assert ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=4),
+                                discretization=d).discretization != d
+
+
+def test_an_engagement_is_causal_in_the_surface_speeds():
+    # the roughness is anchored at the start of contact by the nominal travel: changing the surface
+    # speeds late in the engagement leaves its earlier steps exactly as they were (anchored at the end,
+    # as before, the whole pattern moved with the total travel and every step changed)
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
+    opts = EHLOptions(grid_points=256, max_dx_m=3e-6)
+    rough = Roughness.from_rq(0.3e-6)
+    a = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts)
+    late = np.where(kin.engagement_position > 0.308, 1.001, 1.0)
+    b = ehl.solve_engagement(dataclasses.replace(kin, u1_m_s=kin.u1_m_s * late), LUB90, rough, GEAR, opts,
+                             discretization=a.discretization)
+    early = b.engagement_position < 0.307     # the speeds are interpolated between kinematics points
+    later = b.engagement_position > 0.3088
+    assert early.sum() > 5 and later.sum() > 2
+    assert np.array_equal(a.sliding_friction_n[early], b.sliding_friction_n[early])
+    assert not np.array_equal(a.sliding_friction_n[later], b.sliding_friction_n[later])
