@@ -9,7 +9,6 @@ import pytest
 from tribodyn.core.config import load_config
 from tribodyn.core.coupling import mesh_force_residual, solve_coupled, solve_uncoupled
 from tribodyn.core.dynamics import solve_periodic
-from tribodyn.core.errors import ConvergenceError
 from tribodyn.core.exchange import PairLubrication
 from tribodyn.core.study import BLAS_THREAD_VARIABLES, coupled_point, coupled_sweep, default_executor
 
@@ -39,59 +38,37 @@ def solved():
 # contacts closed to h_c) and at most 5 EHL feedbacks. max_dx_m 8e-6 raises the EHL grid to N = 153
 # at 3000 Hz and 179 at 1450 Hz; N = 128 at 2150 and 1700 Hz. 5-45 s a feedback, one BLAS thread.
 #
-# Measured (Eq. 12 residual after each feedback, 10 allowed; session 5, after the gap predictor):
-#   2150 Hz Rq 0.3:        1.1e-3 5.6e-5 8.9e-7                   CONVERGED (fbx_rms 25.75 N)
-#   3000 Hz Rq 0.3:        1.3e-3 6.4e-5 1.3e-6                   CONVERGED (3.12 N)
-#   1700 Hz Rq 0.3:        2.4e-3 5.2e-4 6.9e-5 8.7e-6            CONVERGED (400.6 N)
-#   1700 Hz Rq 0.3, 60 C:  1.2e-3 1.1e-4 1.6e-5 2.5e-6            CONVERGED (260.7 N)
-#   1700 Hz Rq 0.3, 30 C:  9.2e-4 2.1e-5 1.1e-7                   CONVERGED (207.5 N)
-#   1450 Hz Rq 0.3:        1.2e-2 1.4e-3 2.5e-3 2.9e-3 2.9e-3 2.7e-3 ... 2.8e-3   (stalls: the loop does
-#                          not contract although the EHL map is smooth there, `python -m bench sensitivity`)
-#   1450 Hz Rq 0.3, coupling.acceleration = anderson: converges at the 12th feedback (see ACCELERATED)
-#   3000 Hz Rq 0.66:       1.2e-2 8.3e-5 7.7e-5 1.0e-4 1.1e-5 9.5e-5 8.0e-6   CONVERGED (575 s;
-#                          fbx_rms 32.0 N, cm_max 58.8 N s/m; session 4: an EHL step failed)
-#   1700 Hz Rq 0.66:       an EHL time step fails every split (step 303 of the first engagement, 104 s)
-# Session 6 (elimination of cavitated nodes, transported start, warm start from the previous
-# feedback): the assertions below pass unchanged; 3000 Hz Rq 0.3 1.27e-3 6.43e-5 1.29e-6 (23 s,
-# fbx_rms 3.12 N); 3000 Hz Rq 0.66 1.17e-2 8.6e-5 3.1e-5 2.9e-6 CONVERGED in 4 (122 s, fbx_rms 32.01 N,
-# cm_max 58.7 N s/m; `TRIBODYN_BENCH_SET=... python -m bench rough_point` with these settings).
-# Session 7 (the Fischer-Burmeister line search mended, warm start only for loads moved < 2e-3):
-# 3000 Hz Rq 0.66 1.17e-2 6.5e-5 5.1e-6 CONVERGED in 3 (55 s, fbx_rms 32.01 N, cm_max 58.7 N s/m);
-# 1450 Hz Rq 0.3 with Anderson still needs 12 feedbacks (8.6e-6, 411 s beside other runs).
+# Measured (session 8; Eq. 12 residual after each feedback, the paper's plain loop; /tmp script over
+# these settings, 2 workers: 329 s for these 12 points):
+#   1450 Hz Rq 0.3:        6.4e-3 3.6e-4 6.1e-6                   CONVERGED (fbx_rms 66.05 N, 50 s)
+#   2150 Hz Rq 0.3:        5.9e-4 2.9e-6                          CONVERGED (26.06 N, 33 s)
+#   3000 Hz Rq 0.3:        6.4e-4 1.5e-6                          CONVERGED (1.54 N, 17 s)
+#   1700 Hz Rq 0.3:        1.6e-3 8.5e-5 1.2e-5 2.0e-6            CONVERGED (187.7 N, 63 s)
+#   1700 Hz Rq 0.3, 60 C:  7.6e-4 1.3e-5 6.1e-7                   CONVERGED (120.3 N, 27 s)
+#   1700 Hz Rq 0.3, 30 C:  9.9e-4 7.5e-6                          CONVERGED (193.0 N, 8 s)
+#   1450 Hz Rq 0.66:       4.5e-2 6.1e-3 2.4e-4 4.0e-5 1.9e-6     CONVERGED (420.1 N, 127 s)
+#   1700 Hz Rq 0.66:       8.9e-3 9.9e-4 1.1e-4 7.1e-5 3.0e-5 4.1e-6  CONVERGED (1892 N, 187 s)
+#   2150 Hz Rq 0.66:       3.4e-3 6.3e-5 3.8e-6                   CONVERGED (111.8 N, 73 s)
+#   3000 Hz Rq 0.66:       1.2e-2 8.2e-5 1.8e-7                   CONVERGED (34.47 N, cm_max 62.1 N s/m, 41 s)
+# Until session 7 the loop stalled at 1e-4 .. 3e-3 at 1450 Hz (Rq 0.3) and at 1400-1700 and 2600-3200 Hz
+# (Rq 0.66) whether plain or Anderson-accelerated: every feedback chose its own EHL time steps
+# (ceil(T max|u| / dx): 1137 <-> 1138 at 2900 Hz) and domain (amax of the peak load), so the EHL map
+# jumped by the discretisation error between feedbacks and no warm start matched. Now a feedback
+# keeps the first one's discretisation (ehl.EngagementDiscretization), and the roughness is anchored
+# at the start of contact (test_the_loop_iterates_one_discrete_map below).
 # With the active set (session 3) only 2150, 3000 Hz Rq 0.3 and 1700 Hz 30 C converged: its rough
-# discrete problem had several solutions (nodes held at p = 0 between interpenetrating surfaces),
-# so the EHL map jumped. Rq 0.66 enters at 3000 Hz (55 s, 3 feedbacks, since the line search of the
-# Fischer-Burmeister Newton was mended; 10 min before); at 1700 Hz it does not converge in 12
-# feedbacks (1.5e-3, 429 s: the resonance, docs/report-rough).
-#
-# So: the rough point the plain loop cannot converge runs with Anderson acceleration; the suite
-# allows it 6 feedbacks (35 s each) of the 12 it needs, so it is a strict xfail for convergence
-# (XPASS fails the suite) and a test of its own checks that Anderson leaves the plain loop's plateau.
-# Where the numbers contradict DESIGN §2 the mark accepts any failure (the measured disagreement is
-# in its reason).
-ROUGH = {"coupling.max_iterations": 5}
-ACCELERATED = {(1450.0, 0.3, 90.0)}
+# discrete problem had several solutions (nodes held at p = 0 between interpenetrating surfaces).
+# Where the numbers contradicted DESIGN §2 a strict xfail carried the measured disagreement; none
+# does today on these points.
+ROUGH = {"coupling.max_iterations": 8}
 
 
 def rough_settings(key):
-    if key in ACCELERATED:
-        return {"coupling.max_iterations": 6, "coupling.acceleration": "anderson"}
     return ROUGH
 
 
 class NotConverged(AssertionError):
     """The Eq. 12 loop used its iterations without reaching the tolerance (reported honestly)."""
-
-
-ROUGH_DEFECT = (ConvergenceError, NotConverged)
-
-
-def rough_xfail(measured: str, trend_disagrees: bool = False):
-    if trend_disagrees:
-        return pytest.mark.xfail(strict=True, reason="tribodyn's numbers (reduced grid, ROUGH) contradict "
-                                 "DESIGN §2: " + measured)
-    return pytest.mark.xfail(strict=True, raises=ROUGH_DEFECT,
-                             reason="rough Eq. 12 loop does not converge on the reduced grid (ROUGH): " + measured)
 
 
 class CoupledPoints:
@@ -125,8 +102,8 @@ class CoupledPoints:
 
 
 # the points the tests below reach today, slowest first (others are submitted when asked for)
-EAGER = [(1450.0, 0.3), (3000.0, 0.66), (1700.0, 0.3), (2150.0, 0.3), (3000.0, 0.3), (1700.0, 0.3, 60.0),
-         (1700.0, 0.3, 30.0), (1700.0, 0.0), (3000.0, 0.0)]
+EAGER = [(1700.0, 0.66), (1700.0, 0.3), (1450.0, 0.3), (3000.0, 0.66), (2150.0, 0.3), (1700.0, 0.3, 60.0),
+         (3000.0, 0.3), (1700.0, 0.3, 30.0), (1700.0, 0.0), (3000.0, 0.0)]
 
 
 @pytest.fixture(scope="module")
@@ -145,10 +122,7 @@ def points():
 @pytest.mark.parametrize("f_hz, rq_um, t_c", [
     (1450.0, 0.0, 90.0), (2150.0, 0.0, 90.0), (3000.0, 0.0, 90.0),
     (1700.0, 0.3, 30.0), (1700.0, 0.3, 60.0), (1700.0, 0.3, 90.0), (2150.0, 0.3, 90.0), (3000.0, 0.3, 90.0),
-    (3000.0, 0.66, 90.0),
-    pytest.param(1450.0, 0.3, 90.0, marks=rough_xfail("1450 Hz Rq 0.3, Anderson: 6 feedbacks allowed, "
-                                                      "converges at the 12th (8.6e-6, measured); the plain "
-                                                      "loop stalls at 2.7e-3 .. 2.9e-3")),
+    (3000.0, 0.66, 90.0), (1450.0, 0.3, 90.0), (1700.0, 0.66, 90.0),
 ])
 def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
     r = solved[(f_hz, rq_um)] if rq_um == 0 else request.getfixturevalue("points").converged(f_hz, rq_um, t_c)
@@ -168,8 +142,8 @@ def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
 def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
     smooth = points.converged(3000.0, 0.0).summary()["cm_max_ns_per_m"]
     rough = {rq: points.converged(3000.0, rq).summary()["cm_max_ns_per_m"] for rq in (0.3, 0.66)}
-    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured: Rq 0.3 79.7,
-    # Rq 0.66 58.7 vs smooth 3.76 N s/m (21x, 16x): the films of 5-10 nm between the asperities and
+    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured: Rq 0.3 71.9,
+    # Rq 0.66 62.1 vs smooth 3.76 N s/m (19x, 17x): the films of 5-10 nm between the asperities and
     # the contacts dominate Eq. 10c's sum of eta*/h; on this grid cm does not grow from Rq 0.3 to
     # 0.66 (more of the load on contacts, which Eq. 10c's film sum leaves out). (The smooth value is
     # 25x below the paper's, docs/report.) Asserted: rough at least 5x smooth, both roughnesses
@@ -178,21 +152,19 @@ def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
 
 
 def test_fbx_at_1700hz_rises_with_roughness(points):
-    fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3)]
+    fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3, 0.66)]
     # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.54 N,
-    # Rq 0.3 400.6 N (both converged; Rq 0.66 fails an EHL step on the reduced grid). Asserted:
-    # rough above twice smooth (boundary friction at the contacts forces the transverse motion)
-    assert fbx[1] > 2.0 * fbx[0], fbx
+    # Rq 0.3 187.7 N, Rq 0.66 1892 N (all converged). Asserted: each roughness above twice the
+    # smoother one (boundary friction at the contacts forces the transverse motion)
+    assert fbx[1] > 2.0 * fbx[0] and fbx[2] > 2.0 * fbx[1], fbx
 
 
-@rough_xfail("1700 Hz Rq 0.3, all converged: fbx_rms 30 C 207.5 N, 60 C 260.7 N, 90 C 400.6 N: it rises "
-             "with temperature, 60 C is not the lowest", trend_disagrees=True)
 def test_fbx_at_1700hz_lowest_at_60c_for_rq_0p3(points):
     fbx = {t: points.converged(1700.0, 0.3, t).summary()["fbx_rms_n"] for t in (30.0, 60.0, 90.0)}
-    # DESIGN §2: at Rq 0.3 Fbx rms falls from 30 C to 60 C and rises again at 90 C. Measured: it
-    # rises monotonically with temperature (thinner films, more boundary friction). Asserted: 60 C
-    # below both (strict)
-    assert fbx[60.0] < fbx[30.0] and fbx[60.0] < fbx[90.0], fbx
+    # DESIGN §2: at Rq 0.3 Fbx rms falls from 30 C to 60 C and rises again at 90 C. Measured: 30 C
+    # 193.0 N, 60 C 120.3 N, 90 C 187.7 N (until session 7, with the feedbacks' discretisation
+    # jumping, 207.5, 260.7, 400.6 N: a strict xfail). Asserted: 60 C below both by 10 %
+    assert fbx[60.0] < 0.9 * fbx[30.0] and fbx[60.0] < 0.9 * fbx[90.0], fbx
 
 
 def test_not_converged_is_reported_as_such():
@@ -334,13 +306,17 @@ def test_anderson_never_feeds_a_negative_mesh_damping():
     assert mixer.restarts == 0
 
 
-def test_anderson_leaves_the_plain_loops_plateau_at_1450hz_rough(points):
-    # 1450 Hz Rq 0.3 um: the plain loop stays at 2.7e-3 .. 2.9e-3 from its 3rd to its 10th feedback
-    # (measured, see the table above). Anderson, 6 feedbacks: measured 1.2e-2 1.4e-3 9.1e-4 1.4e-3
-    # 8.3e-4 2.0e-4 (and 8.6e-6 at the 12th). Asserted: the 6th below 6e-4, 4x under the plateau.
-    r = points.submit(1450.0, 0.3).result()
-    assert r.config.coupling.acceleration == "anderson" and r.iterations == 6
-    assert r.residual_history[-1] < 6e-4
+def test_the_loop_iterates_one_discrete_map(points):
+    # every feedback after the first keeps the first one's EHL grid and time steps (so the warm starts
+    # fit) and converges in few feedbacks: measured 1450 Hz Rq 0.3 3 feedbacks, 929 steps each,
+    # warm 0, 20, 629; 1700 Hz Rq 0.66 6 feedbacks, the last 918 of 1044 steps warm
+    for key in ((1450.0, 0.3), (1700.0, 0.66)):
+        r = points.converged(*key)
+        log = r.engagement_log
+        assert len({e["steps"] for e in log}) == 1 and len({e["grid_points"] for e in log}) == 1, key
+        assert all(any("kept" in n for n in e["notes"]) for e in log[1:]), key
+        assert log[-1]["warm_steps"] > 0.5 * log[-1]["steps"], key
+        assert r.iterations <= 6, (key, r.residual_history)
 
 
 def test_anderson_loop_reaches_the_plain_loops_point(solved):

@@ -43,22 +43,20 @@ PLANS = {
     "quick": Plan(250.0, {"ehl.grid_points": 256, "ehl.max_dx_m": 3e-6, "dynamics.positions_per_cycle": 64},
                   "quick: 250 Hz steps, 256 EHL nodes, 64 positions a cycle"),
     # What the EHL solver can do today (issue 4): rough engagements take tens of minutes at the
-    # paper's resolution and the rough Eq. 12 loop stalls near 1e-3 on coarse grids, so this plan
-    # computes the smooth surfaces only, at the paper's resolution (about 10 min on 2 cores).
+    # paper's resolution, so this plan computes the smooth surfaces only, at the paper's resolution
+    # (about 10 min on 2 cores); "rough" below computes the rough ones on a reduced grid.
     "smooth": Plan(100.0, {}, "smooth surfaces only, paper resolution: 100 Hz steps, 1024 EHL nodes, "
                    "256 positions a cycle", (0.0,), False),
     # The rough half on the reduced grid of tests/test_coupling.py. Not the paper's resolution: 8 um
-    # cells against the 1 um the roughness needs (issue 4). Since the Fischer-Burmeister line search
-    # was mended (session 7) a rough point costs about a minute there (3000 Hz Rq 0.66: 55 s, was
-    # 10 min); the ones near the 1700 Hz resonance take the 12 feedbacks and may not converge
-    # (Rq 0.66 at 1700 Hz: 1.5e-3 after 12, 429 s). Rough points below 1100 Hz are the expensive
-    # ones (measured before the mend, Rq 0.3: 500 Hz 2374 s, 800 Hz 1490 s), so the rough sweeps
-    # start at 1100 Hz and the 30 / 60 C ones cover the 1700 Hz resonance.
+    # cells against the 1 um the roughness needs (issue 4). Since a feedback keeps the previous one's
+    # EHL grid and time steps (session 8) the paper's plain loop converges in 2-6 feedbacks on that grid
+    # (8-190 s a point; before, Rq 0.66 at 1400-1700 and 2600-3200 Hz stalled at 1e-4 .. 2e-3 even with
+    # Anderson acceleration). The rough sweeps start at 1100 Hz (below it the engagements are longest).
     "rough": Plan(300.0, {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
-                          "coupling.acceleration": "anderson", "coupling.max_iterations": 12},
+                          "coupling.max_iterations": 12},
                   "reduced grid, 300 Hz steps: smooth 500-3500 Hz, Rq 0.3 and 0.66 um 1100-3500 Hz, 30 and 60 C "
                   "(Rq 0.3) at 1400, 1700, 2000 Hz; 128 EHL nodes (dx <= 8 um), 64 positions a cycle, "
-                  "Anderson-accelerated Eq. 12 loop (depth 2), at most 12 feedbacks",
+                  "the paper's plain Eq. 12 loop, at most 12 feedbacks",
                   (0.0, 0.3, 0.66), True, rough_from_hz=1100.0, temperature_hz=(1400.0, 1700.0, 2000.0),
                   rough_history_hz=(3000.0,)),
 }
