@@ -5,9 +5,17 @@
 Rough engagements (Rq 0.3 um, 90 C, the reduced grid of tests/test_coupling.py: 128 nodes, dx <= 8 um,
 the time step rule dt = dx / max|u|) on the uncoupled dynamics' kinematics at 3000 and 1450 Hz, with
 both complementarity formulations (ehl.complementarity: fischer_burmeister, the default for rough
-surfaces, and active_set), then the same with the tooth load scaled by 1 + d for d = 1e-9, 1e-7, 1e-5. Prints the largest change of Fs,
-cm and p_max over the steps (relative to their peak), its rms, the first step changed by more than
-1e-3 and how many steps were split differently. A smooth map changes in proportion to d.
+surfaces, and active_set), then the same with the tooth load scaled by 1 + d for d = 1e-9, 1e-7, 1e-5, 1e-3
+on the base engagement's grid and time steps (as the Eq. 12 loop's feedbacks run, `discretization=`),
+and d = 1e-3 once more on a discretisation chosen afresh (as they ran until session 8). Prints the largest
+change of Fs, cm and p_max over the steps (relative to their peak), its rms, the first step changed by
+more than 1e-3 and how many steps were split differently. A smooth map changes in proportion to d.
+
+Session 8: d <= 1e-5 never changed the time-step count or the grid, so the figures below measured a
+map on a fixed discretisation. The loop's feedbacks move the loads and speeds by 1e-3 .. 1e-2, which
+did change them (2900 Hz Rq 0.66 um: 1137 <-> 1138 steps): that, not the map below, was the rough
+loop's stall. Fresh runs are on different time steps, so they are compared at the same positions s
+(interpolated).
 
 Measured (session 5, after the gap predictor and its plain-start retry, 229 s): the same figures
 (Fischer-Burmeister 3000 Hz: Fs 6.9e-7, 6.9e-5, 6.7e-3; 1450 Hz: 2.5e-6, 2.5e-4, 2.7e-2), with 2 and
@@ -50,25 +58,29 @@ def main():
                                                      "ehl.complementarity": comp}))
             _, kin = dynamics_step(cfg, None)
 
-            def run(scale):
+            def run(scale, disc=None):
                 k2 = dataclasses.replace(kin, load_n=kin.load_n * scale)
-                return ehl.solve_engagement(k2, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl)
+                return ehl.solve_engagement(k2, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl,
+                                            discretization=disc)
 
             base = run(1.0)
             print(f"{comp}: {f_hz:g} Hz, Rq 0.3 um, 90 C: {len(base.time_s)} EHL steps, N = {base.grid_points}, "
                   f"{int((base.step_splits > 0).sum())} split steps, {base.elapsed_s:.1f} s, "
                   f"h_min {np.nanmin(base.h_min_m):.2e} m", flush=True)
-            for d in (1e-9, 1e-7, 1e-5):
-                r = run(1.0 + d)
+            for d, kept in ((1e-9, True), (1e-7, True), (1e-5, True), (1e-3, True), (1e-3, False)):
+                r = run(1.0 + d, base.discretization if kept else None)
                 cols = []
                 for name in FIELDS:
-                    x, y = getattr(base, name), getattr(r, name)
+                    x = getattr(base, name)
+                    y = np.interp(base.engagement_position, r.engagement_position, getattr(r, name))
                     rel = np.abs(y - x) / np.abs(x).max()
                     first = int(np.argmax(rel > 1e-3)) if (rel > 1e-3).any() else None
                     cols.append(f"{name.split('_')[0]} max {rel.max():.1e} rms {np.sqrt(np.mean(rel**2)):.1e}"
                                 f" first>1e-3 {first if first is not None else '-'}")
-                print(f"  load x (1 + {d:.0e}): " + " | ".join(cols)
-                      + f" | splits differ at {int((r.step_splits != base.step_splits).sum())} steps", flush=True)
+                same = r.time_s.shape == base.time_s.shape
+                split = int((r.step_splits != base.step_splits).sum()) if same else "-"
+                print(f"  load x (1 + {d:.0e}), {'kept' if kept else 'fresh'} discretisation ({len(r.time_s)} steps, "
+                      f"N = {r.grid_points}): " + " | ".join(cols) + f" | splits differ at {split} steps", flush=True)
 
 
 if __name__ == "__main__":

@@ -69,8 +69,10 @@ class LubricationMixer:
     acceleration "none": x_next = w G(x) + (1 - w) x (relaxation w, 1 = the paper's plain loop).
     "anderson": Anderson acceleration (Walker & Ni 2011, type II) of the fixed point x = G(x) over the
     last `depth` feedbacks, on (cm, Fs, Fr) each scaled by its first peak: x_next = G(x_k) - dG gamma,
-    gamma minimising |f_k - dF gamma| (f = G(x) - x). Where the plain loop does not contract
-    (measured: 1450 Hz Rq 0.3 um stalls at ~3e-3) it converges. Safeguard: the history restarts
+    gamma minimising |f_k - dF gamma| (f = G(x) - x). It converges fixed points the plain loop cannot
+    (tests/test_coupling.py, a map of spectral radius 1.04); on the model's points the plain loop
+    converges since the EHL keeps one discretisation over the feedbacks (the 1450 Hz Rq 0.3 um stall at
+    ~3e-3 that Anderson was added for was the EHL's time steps changing between feedbacks). Safeguard: the history restarts
     (plain step) when a coefficient exceeds ANDERSON_MAX_COEFFICIENT, the residual grew more than
     ANDERSON_MAX_GROWTH times the history's smallest or the mixed cm would be clearly negative
     somewhere (below -ANDERSON_CM_FLOOR of its peak; the EHL's cm >= 0). The first feedback is not mixed."""
