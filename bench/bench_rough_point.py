@@ -1,9 +1,9 @@
 """One rough coupled point at the paper's resolution (issue 5's point benchmark, issue 4's solver).
 
-    python -m bench rough_point            # 3000 Hz, 90 C, Rq 0.66 um, N = 1024, 256 positions a cycle
+    python -m bench rough_point            # 3000 Hz, 90 C, Rq 0.66 um, dx <= 1 um (N = 1213), 256 positions a cycle
     TRIBODYN_BENCH_FREQUENCY=1700 TRIBODYN_BENCH_RQ=0.3 python -m bench rough_point
 
-Slow (about 1-2 hours on one core today), so `python -m bench` without names leaves it out and
+Slow (measured, session 8, one core: 3000 Hz 1356 s, 2 feedbacks of 1080 s cold and 276 s warm), so `python -m bench` without names leaves it out and
 says so. Prints each Eq. 12 residual as it comes (EHL step progress on stderr); at the end, per
 feedback, the EHL seconds, time steps, seconds a step, Newton iterations a step and how many steps
 started from the previous feedback's solution, then the point's summary against the issue's 15 s
@@ -55,7 +55,7 @@ def main(argv=None):
               f"{e['seconds'] / e['steps'] * 1e3:.1f} ms a step, {e['newton_per_step']:.1f} Newton iterations a step, "
               f"{e['warm_steps']} warm-started, {e['split_steps']} split")
     s = r.summary()
-    print(f"coupled point {f_hz:g} Hz, Rq {rq_um} um, N = {cfg.ehl.grid_points}: {wall:.0f} s "
+    print(f"coupled point {f_hz:g} Hz, Rq {rq_um} um, N = {feedbacks[-1]['grid_points'] if feedbacks else cfg.ehl.grid_points}: {wall:.0f} s "
           f"({wall / 15:.0f}x the issue's 15 s), {r.iterations} feedbacks, converged {s['converged']}, "
           f"residual {s['residual']:.2e}; DTE rms {s['dte_rms_m'] * 1e6:.2f} um, Fbx rms {s['fbx_rms_n']:.2f} N, "
           f"Fby rms {s['fby_rms_n']:.0f} N, cm max {s['cm_max_ns_per_m']:.1f} N s/m")
