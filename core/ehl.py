@@ -76,9 +76,10 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   over ROUGH_RAMP pseudo-steps of the rule time step.
 - Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
   cell a step); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the load, radii and speeds change).
-  options.steps_per_engagement > 0 overrides both. In the Eq. 12 loop a feedback keeps the previous
-  feedback's grid and time steps (EngagementDiscretization) while amax and max|u| dt / dx stay within
-  DISCRETIZATION_MARGIN, so that the loop iterates one discrete map.
+  options.steps_per_engagement > 0 overrides both. In the Eq. 12 loop a rough feedback keeps the
+  previous feedback's grid and time steps (EngagementDiscretization) while amax and max|u| dt / dx stay
+  within DISCRETIZATION_MARGIN, so that the loop iterates one discrete map (a rough engagement thus
+  depends on the feedback before it: a restarted ROS EHL node, without it, chooses afresh).
 - Roughness placement: the material under x at time t is xi_j = x - x_left + off_j - X_j(t), off_j the
   nominal travel int u_jk dt (+ TRAVEL_MARGIN): the start of contact meets the same material whatever
   the vibration, and a step depends only on the speeds up to it.
@@ -1417,10 +1418,13 @@ def _options_key(options: EHLOptions) -> tuple:
 def _discretization_fits(d: EngagementDiscretization | None, kin: PairKinematics, rough: bool, amax: float,
                          options: EHLOptions) -> tuple[bool, str]:
     """(True, "") if the previous feedback's grid and time steps serve this engagement, else (False, why)."""
-    if d is None:
+    if d is None or not rough:
+        # smooth: the step count depends only on the time span and dx moves continuously with amax,
+        # so a fresh choice is a continuous map (and the engagement stays a function of its inputs
+        # alone, as a restarted ROS EHL node without the previous feedback computes it)
         return False, ""
     t0, t1 = float(kin.time_s[0]), float(kin.time_s[-1])
-    if d.rough != rough or d.options_key != _options_key(options):
+    if not d.rough or d.options_key != _options_key(options):
         return False, "other roughness or EHL options"
     if abs(t0 - d.t_start_s) > 1e-9 * abs(t1) or abs(t1 - d.t_end_s) > 1e-9 * abs(t1):
         return False, "another engagement time span"
@@ -1479,8 +1483,8 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     feedback): each step's Newton starts there first, then, if it does not converge in
     WARM_MAX_NEWTON iterations, as without it. Only the first guess changes, not the equations;
     states of another shape are ignored.
-    discretization: the previous feedback's (result.discretization): its grid and time steps are kept
-    while this engagement's amax and max |u| dt / dx stay within DISCRETIZATION_MARGIN of what they
+    discretization: the previous feedback's (result.discretization): a rough engagement keeps its grid
+    and time steps while this engagement's amax and max |u| dt / dx stay within DISCRETIZATION_MARGIN of what they
     allow and the options are the same (else chosen afresh, and said so in notes)."""
     t_start = time.perf_counter()
     if snapshots < 0:
@@ -1509,7 +1513,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         amax, n = discretization.amax_m, discretization.grid_points
         notes[:] = [f"grid and time steps of the previous feedback kept (amax {amax:.6g} m, {n} nodes, "
                     f"{discretization.steps} steps)"]
-    elif discretization is not None:
+    elif why:
         notes.append(f"grid and time steps chosen afresh: {why}")
     grid = Grid(amax, n, ep)
     lb = _Lub.of(lub)

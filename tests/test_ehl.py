@@ -821,14 +821,21 @@ def test_the_next_feedback_keeps_the_grid_and_time_steps_while_they_fit():
     far = dataclasses.replace(kin, load_n=kin.load_n * 1.3)
     other = ehl.solve_engagement(far, LUB90, rough, GEAR, opts, discretization=d)
     assert other.dx_m != first.dx_m and any("chosen afresh" in n and "amax" in n for n in other.notes)
-    # smooth: the time steps depend only on the time span, the grid on amax
+    # smooth engagements choose afresh (their step count depends only on the time span, dx moves
+    # continuously with amax): a smooth engagement is a function of its inputs alone
     sm = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=4))
-    sm2 = ehl.solve_engagement(dataclasses.replace(kin, load_n=kin.load_n * 1.03), LUB90, Roughness(), GEAR,
-                               small_opts(steps_per_engagement=4), discretization=sm.discretization)
-    assert np.array_equal(sm2.x_m, sm.x_m)
+    nxt_sm = dataclasses.replace(kin, load_n=kin.load_n * 1.03)
+    sm2 = ehl.solve_engagement(nxt_sm, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=4),
+                               discretization=sm.discretization)
+    sm3 = ehl.solve_engagement(nxt_sm, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=4))
+    assert np.array_equal(sm2.x_m, sm3.x_m) and not np.array_equal(sm2.x_m, sm.x_m)
+    assert np.array_equal(sm2.sliding_friction_n, sm3.sliding_friction_n) and not sm2.notes
     # a rough discretisation does not serve a smooth engagement, nor other options
     assert ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=4),
                                 discretization=d).discretization != d
+    other_opts = ehl.solve_engagement(nxt, LUB90, rough, GEAR, EHLOptions(grid_points=256, max_dx_m=2.5e-6),
+                                      discretization=d)
+    assert any("chosen afresh: other roughness or EHL options" in n for n in other_opts.notes)
 
 
 def test_an_engagement_is_causal_in_the_surface_speeds():
