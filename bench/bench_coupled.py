@@ -8,7 +8,8 @@ steps) on all cores, and the parallel efficiency sum(point times) / (workers * w
 Targets (issue 5, Rq 0.66 um at the paper's resolution): <= 15 s a point, the 3-roughness sweep
 <= 10 min, efficiency >= 85 %. Rough surfaces are opt-in because a rough engagement at N = 1024
 takes about 25 min today (Fischer-Burmeister: 0.15 s an EHL step, ~10000 steps at 3000 Hz;
-issue 4); `python -m bench rough_point` times one rough point at that resolution.
+issue 4); `python -m bench rough_point` times one rough point at that resolution (session 8: 3000 Hz
+Rq 0.66 um converged in 2 feedbacks, 1356 s on one core).
 """
 from __future__ import annotations
 
