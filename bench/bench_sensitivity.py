@@ -15,7 +15,13 @@ Session 8: d <= 1e-5 never changed the time-step count or the grid, so the figur
 map on a fixed discretisation. The loop's feedbacks move the loads and speeds by 1e-3 .. 1e-2, which
 did change them (2900 Hz Rq 0.66 um: 1137 <-> 1138 steps): that, not the map below, was the rough
 loop's stall. Fresh runs are on different time steps, so they are compared at the same positions s
-(interpolated).
+(interpolated). Measured (session 8, 343 s beside two other jobs): Fischer-Burmeister, kept
+discretisation, in proportion up to d = 1e-3 (3000 Hz: Fs max 1.1e-8, 1.1e-6, 1.1e-4, 1.0e-2 of its peak for
+d = 1e-9 .. 1e-3; 1450 Hz: 3.6e-9 .. 3.6e-3); a fresh one at d = 1e-3: Fs max 42 % (rms 2.9 %) at 3000 Hz
+although the step count (927) and N (153) stayed the same (dx moved by 5e-4 and resampled the roughness,
+whose 8 um cutoff these 6.4 um cells barely resolve), 83 % (rms 12 %) at 1450 Hz (934 steps instead of 929).
+The active set on the kept discretisation: proportional to 1e-5, then Fs 8.9 % (3000 Hz) and 25 % (1450 Hz)
+at d = 1e-3.
 
 Measured (session 5, after the gap predictor and its plain-start retry, 229 s): the same figures
 (Fischer-Burmeister 3000 Hz: Fs 6.9e-7, 6.9e-5, 6.7e-3; 1450 Hz: 2.5e-6, 2.5e-4, 2.7e-2), with 2 and
