@@ -1216,8 +1216,8 @@ class EngagementStates:
 @dataclass(frozen=True)
 class EngagementDiscretization:
     """The grid and time steps of an engagement, handed to the next Eq. 12 feedback
-    (solve_engagement(discretization=...)) so that the loop's EHL map is one discrete map: chosen afresh
-    each feedback, the rule's step count (ceil(T max|u| / dx)) and the domain (amax of the peak load)
+    (solve_engagement(discretization=...); kept by rough engagements) so that the loop's EHL map is
+    one discrete map: chosen afresh each feedback, the rule's step count (ceil(T max|u| / dx)) and the domain (amax of the peak load)
     moved with the dynamics (measured, 2900 Hz Rq 0.66 um, reduced grid: 1158, 1135, 1137, 1138, 1137
     steps in the first five feedbacks), which resampled the time history at every feedback, jumped the
     outputs by the discretisation error and made every warm start unusable."""
@@ -1430,12 +1430,11 @@ def _discretization_fits(d: EngagementDiscretization | None, kin: PairKinematics
         return False, "another engagement time span"
     if not (d.amax_m / (1.0 + DISCRETIZATION_MARGIN) <= amax <= d.amax_m * (1.0 + DISCRETIZATION_MARGIN)):
         return False, f"amax {amax:.4g} m against {d.amax_m:.4g} m"
-    if rough:
-        dx = 4.0 * d.amax_m / (d.grid_points - 1)
-        umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
-        travel = umax * (t1 - t0) / d.steps / dx
-        if travel > 1.0 + DISCRETIZATION_MARGIN:
-            return False, f"the roughness would move {travel:.3f} cells a step"
+    dx = 4.0 * d.amax_m / (d.grid_points - 1)
+    umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
+    travel = umax * (t1 - t0) / d.steps / dx
+    if travel > 1.0 + DISCRETIZATION_MARGIN:
+        return False, f"the roughness would move {travel:.3f} cells a step"
     return True, ""
 
 
@@ -1484,7 +1483,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     WARM_MAX_NEWTON iterations, as without it. Only the first guess changes, not the equations;
     states of another shape are ignored.
     discretization: the previous feedback's (result.discretization): a rough engagement keeps its grid
-    and time steps while this engagement's amax and max |u| dt / dx stay within DISCRETIZATION_MARGIN of what they
+    and time steps while its amax and max |u| dt / dx stay within DISCRETIZATION_MARGIN of what they
     allow and the options are the same (else chosen afresh, and said so in notes)."""
     t_start = time.perf_counter()
     if snapshots < 0:
