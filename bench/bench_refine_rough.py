@@ -11,6 +11,11 @@ Measured (session 5; N = 261, 521, 1040; 6, 31, 194 s): dx 2 -> 1 um: mean Fs 18
 19 %, p_max 6.7 %; 1 -> 0.5 um: Fs 2.1 %, cm 2.1 %, h_min 9.6 %, p_max 1.4 % (largest pointwise: Fs 5 %,
 cm 5 %, h_min 32 % of the peak). Converging (Fs and cm 8x and 4.5x closer a halving) but not within 1 %
 at dx = 1 um; h_min, set by a few nodes at the asperities, least.
+Measured (session 8, roughness anchored at the start of contact; 13, 15, 52 s): dx 2 -> 1 um Fs 15.0 %, cm
+10.0 %, h_min 11.6 %, p_max 6.0 %; 1 -> 0.5 um Fs 2.5 %, cm 2.5 %, h_min 12.0 %, p_max 1.5 %; and one level
+further (`main(levels=(0.5e-6, 0.25e-6))`, N = 2078, 1548 steps, 867 s): 0.5 -> 0.25 um Fs 0.2 %, cm 0.1 %,
+p_max 0.2 % (largest pointwise 1, 1, 5 % of the peak), h_min 11.7 %: Fs and cm within the issue's 1 % from
+dx = 0.5 um (6-25x closer a halving), h_min (the few nodes at the contact film) not at any of these.
 """
 from __future__ import annotations
 
