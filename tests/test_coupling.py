@@ -63,10 +63,6 @@ def solved():
 ROUGH = {"coupling.max_iterations": 8}
 
 
-def rough_settings(key):
-    return ROUGH
-
-
 class NotConverged(AssertionError):
     """The Eq. 12 loop used its iterations without reaching the tolerance (reported honestly)."""
 
@@ -84,7 +80,7 @@ class CoupledPoints:
     def submit(self, f_hz, rq_um, t_c=90.0):
         key = (f_hz, rq_um, t_c)
         if key not in self.futures:
-            self.futures[key] = self.pool.submit(solve_coupled, small(f_hz, rq_um, t_c, **rough_settings(key)))
+            self.futures[key] = self.pool.submit(solve_coupled, small(f_hz, rq_um, t_c, **ROUGH))
         return self.futures[key]
 
     def converged(self, f_hz, rq_um, t_c=90.0):
@@ -92,8 +88,7 @@ class CoupledPoints:
         if not r.converged:
             # honesty (a real failure if broken): not converged means the residual is still above
             # the tolerance after every allowed iteration, and the summary says so
-            assert r.iterations == rough_settings(key := (f_hz, rq_um, t_c))["coupling.max_iterations"] \
-                == len(r.residual_history), key
+            assert r.iterations == ROUGH["coupling.max_iterations"] == len(r.residual_history), (f_hz, rq_um, t_c)
             assert r.residual >= r.tolerance and r.summary()["converged"] is False
             s = r.summary()
             raise NotConverged(f"{(f_hz, rq_um, t_c)}: Eq. 12 residuals {[f'{x:.1e}' for x in r.residual_history]}; "
