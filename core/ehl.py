@@ -1392,11 +1392,14 @@ def solve_steady_smooth(load_per_width_n_per_m: float, radius_m: float, rolling_
 # ----------------------------------------------------------------------------------------------
 # transient engagement
 
-def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions):
+def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions, steps: int | None = None):
+    """Uniform time steps over the engagement: `steps` intervals if given (a kept discretisation), else the rule."""
     t_kin = kin.time_s
     t0, t1 = float(t_kin[0]), float(t_kin[-1])
     T = t1 - t0
-    if options.steps_per_engagement > 0:
+    if steps is not None:
+        n = steps
+    elif options.steps_per_engagement > 0:
         n = options.steps_per_engagement
     elif rough:
         umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
@@ -1519,8 +1522,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     complementarity = options.complementarity
     if complementarity == "auto":
         complementarity = "fischer_burmeister" if is_rough else "active_set"
-    t = (kin.time_s[0] + np.linspace(0.0, kin.time_s[-1] - kin.time_s[0], discretization.steps + 1) if kept
-         else _time_grid(kin, grid.dx, is_rough, options))
+    t = _time_grid(kin, grid.dx, is_rough, options, discretization.steps if kept else None)
     nt = t.shape[0]
     dt = float(t[1] - t[0])
     tk = kin.time_s
