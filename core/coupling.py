@@ -33,14 +33,17 @@ def dynamics_step(cfg: Config, lubrication: PairLubrication | None, previous=Non
     return result, pair_kinematics(cfg, result)
 
 
-def ehl_step(cfg: Config, kin: PairKinematics, snapshots: int = 0, progress=None, previous=None):
+def ehl_step(cfg: Config, kin: PairKinematics, snapshots: int = 0, progress=None, previous=None,
+             discretization=None):
     """One transient EHL engagement -> (EngagementResult, PairLubrication on the dynamics' grid).
     previous: the last feedback's EngagementResult; its per-step solutions are the first guesses
     (a rough engagement's steps then take a few Newton iterations instead of ~10; same equations), and
-    its grid and time steps are kept (EngagementDiscretization): the loop iterates one discrete map."""
+    its grid and time steps are kept (EngagementDiscretization): the loop iterates one discrete map.
+    discretization: that EngagementDiscretization without the rest of `previous` (the ROS EHL node,
+    restarted mid-run, has it from the request); it takes precedence over previous's."""
     from .ehl import solve_engagement
     warm = None if previous is None else previous.states
-    disc = None if previous is None else previous.discretization
+    disc = discretization if discretization is not None else (None if previous is None else previous.discretization)
     eng = solve_engagement(kin, cfg.lubricant_state(), cfg.roughness, cfg.gear, cfg.ehl,
                            snapshots=snapshots, progress=progress, warm_start=warm, keep_states=True,
                            discretization=disc)

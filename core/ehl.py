@@ -1414,7 +1414,8 @@ def _travel(u, t):
     return np.concatenate([[0.0], np.cumsum(0.5 * (u[1:] + u[:-1]) * np.diff(t))])
 
 
-def _options_key(options: EHLOptions) -> tuple:
+def options_key(options: EHLOptions) -> tuple:
+    """The EHLOptions fields that choose an EngagementDiscretization (its options_key)."""
     return (options.grid_points, options.max_dx_m, options.steps_per_engagement)
 
 
@@ -1427,7 +1428,7 @@ def _discretization_fits(d: EngagementDiscretization | None, kin: PairKinematics
         # alone, as a restarted ROS EHL node without the previous feedback computes it)
         return False, ""
     t0, t1 = float(kin.time_s[0]), float(kin.time_s[-1])
-    if not d.rough or d.options_key != _options_key(options):
+    if not d.rough or d.options_key != options_key(options):
         return False, "other roughness or EHL options"
     if abs(t0 - d.t_start_s) > 1e-9 * abs(t1) or abs(t1 - d.t_end_s) > 1e-9 * abs(t1):
         return False, "another engagement time span"
@@ -1737,7 +1738,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         friction_power_w=out["power"], step_splits=splits, notes=tuple(notes), elapsed_s=time.perf_counter() - t_start,
         factorizations=solver.n_factor, complementarity=complementarity, states=keep, warm_steps=warm_steps,
         discretization=EngagementDiscretization(amax, grid.n, nt - 1, float(t[0]), float(t[-1]), is_rough,
-                                                _options_key(options)))
+                                                options_key(options)))
 
 
 # ----------------------------------------------------------------------------------------------

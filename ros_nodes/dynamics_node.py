@@ -125,6 +125,7 @@ class DynamicsNode(Node):
         self.reply: EngagementReply | None = None
         self.progress_at = 0.0                 # last STATUS_IN_PROGRESS heartbeat of the pending request
         self.last_solve_s = 0.0
+        self.discretization = None    # EhlDiscretization of the run's last reply, sent with the next request
         self.runs = 0
         self.queued = self.p.repeat            # runs still to do
         self.running = False
@@ -193,6 +194,8 @@ class DynamicsNode(Node):
                                 engagement_position=farray(kin.engagement_position))
         for name in KIN_ARRAYS:
             setattr(msg, name, farray(getattr(kin, name)))
+        if self.discretization is not None:        # the last reply's EHL grid and time steps (EhlDiscretization)
+            msg.discretization = self.discretization
         self.pending = (self.run_id, k, np.asarray(kin.engagement_position, float).copy())
         self.reply = None
         self.progress_at = 0.0
@@ -235,6 +238,7 @@ class DynamicsNode(Node):
 
     def _run(self):
         self.run_id = uuid.uuid4().hex[:12]
+        self.discretization = None
         C = self.coupling
         cfg = self.cfg
         t0 = time.perf_counter()
@@ -255,6 +259,7 @@ class DynamicsNode(Node):
                         error = f"EHL failed at iteration {k}: {rep.error}"
                         break
                     self.last_solve_s = float(rep.diagnostics.solve_time_s)
+                    self.discretization = rep.discretization
                     s = nparray(rep.engagement_position)
                     lub_new = PairLubrication(s, nparray(rep.mesh_damping_ns_per_m), nparray(rep.sliding_friction_n),
                                               nparray(rep.rolling_friction_n))

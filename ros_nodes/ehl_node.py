@@ -2,8 +2,10 @@
 
     python -m tribodyn.ros_nodes.ehl_node --ros-args -r __ns:=/tribodyn [--params-file FILE]
 
-Stateless apart from a reply cache: the configuration travels in each request (config_json,
-checked against config_digest). Rejected with a /diagnostics status (and not answered):
+Stateless apart from a reply cache and the run's last engagement (a warm start, which changes only
+the Newton iterations): the configuration travels in each request (config_json, checked against
+config_digest), and so does a rough run's EHL grid and time steps (discretization, the last reply's),
+so an EHL node restarted mid-run solves the engagement the one before it would have solved. Rejected with a /diagnostics status (and not answered):
 malformed requests (bad digest, unequal/non-finite arrays, a PairKinematics that does not
 validate), stale ones (an iteration older than the newest seen for that run) and duplicates of
 an already answered (run, iteration, attempt). A re-request (same run and iteration, a new
@@ -28,6 +30,7 @@ from rclpy.node import Node  # noqa: E402
 from tribodyn_msgs.msg import EhlSnapshot, EngagementReply, EngagementRequest  # noqa: E402
 
 from tribodyn.core.config import config_from_dict  # noqa: E402
+from tribodyn.core.ehl import EngagementDiscretization, options_key  # noqa: E402
 from tribodyn.core.errors import InputError  # noqa: E402
 from tribodyn.core.exchange import PairKinematics  # noqa: E402
 
@@ -52,6 +55,35 @@ def kinematics_from_request(msg) -> PairKinematics:
                           face_width_m=float(msg.face_width_m), **arrays)
 
 
+def discretization_from_request(msg, cfg) -> EngagementDiscretization | None:
+    """The EngagementDiscretization a request carries (None: grid_points 0), InputError if malformed.
+    Its options key is the request's configuration's: one run keeps one configuration."""
+    d = msg.discretization
+    if d.grid_points == 0:
+        return None
+    name = "engagement_request.discretization."
+    if d.grid_points < 3:
+        raise InputError(name + "grid_points", d.grid_points, "0 (none) or >= 3")
+    if d.steps < 1:
+        raise InputError(name + "steps", d.steps, ">= 1")
+    if not (np.isfinite(d.amax_m) and d.amax_m > 0.0):
+        raise InputError(name + "amax_m", d.amax_m, "finite and > 0 m")
+    if not (np.isfinite(d.t_start_s) and np.isfinite(d.t_end_s) and d.t_end_s > d.t_start_s):
+        raise InputError(name + "t_end_s", d.t_end_s, f"finite and > t_start_s = {d.t_start_s!r} s")
+    return EngagementDiscretization(float(d.amax_m), int(d.grid_points), int(d.steps), float(d.t_start_s),
+                                    float(d.t_end_s), bool(d.rough), options_key(cfg.ehl))
+
+
+def fill_discretization(field, disc: EngagementDiscretization | None):
+    """An EhlDiscretization message field from an EngagementDiscretization (None: grid_points 0)."""
+    if disc is None:
+        field.grid_points = 0
+        return field
+    field.amax_m, field.grid_points, field.steps = float(disc.amax_m), int(disc.grid_points), int(disc.steps)
+    field.t_start_s, field.t_end_s, field.rough = float(disc.t_start_s), float(disc.t_end_s), bool(disc.rough)
+    return field
+
+
 def fill_reply(reply, eng, lub, elapsed_s: float):
     """EngagementReply fields from (EngagementResult, PairLubrication)."""
     reply.engagement_position = farray(lub.engagement_position)
@@ -72,6 +104,7 @@ def fill_reply(reply, eng, lub, elapsed_s: float):
     d.solve_time_s = float(elapsed_s)
     d.friction_form = str(getattr(eng, "friction_form", ""))
     d.notes = "; ".join(str(n) for n in getattr(eng, "notes", ()) or ())
+    fill_discretization(reply.discretization, getattr(eng, "discretization", None))
     return reply
 
 
@@ -131,6 +164,7 @@ class EhlNode(Node):
         try:
             cfg = self._config(msg)
             kin = kinematics_from_request(msg)
+            disc = discretization_from_request(msg, cfg)
         except (InputError, ValueError, TypeError) as exc:
             self.diag.report("warn", f"rejected malformed request: {exc}", **ident)
             return
@@ -161,9 +195,11 @@ class EhlNode(Node):
         if beat is not None:
             beat.start()
         try:
-            # the run's previous engagement warm-starts this one (as solve_coupled does in process)
+            # the run's previous engagement warm-starts this one (as solve_coupled does in process); the
+            # grid and time steps come with the request, so a restarted node keeps them too
             prev = self.warm[1] if self.warm is not None and self.warm[0] == msg.run_id else None
-            eng, lub = self.coupling.ehl_step(cfg, kin, snapshots=self.snapshots, progress=progress, previous=prev)
+            eng, lub = self.coupling.ehl_step(cfg, kin, snapshots=self.snapshots, progress=progress, previous=prev,
+                                              discretization=disc)
             self.warm = (msg.run_id, eng)
             fill_reply(reply, eng, lub, time.perf_counter() - t0)
             reply.status = EngagementReply.STATUS_OK

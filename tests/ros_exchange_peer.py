@@ -3,7 +3,9 @@
     python tests/ros_exchange_peer.py bad_ehl SECONDS
         plays the EHL node: to every first request it answers with a malformed reply and a stale
         one but no valid reply (so the dynamics node must time out and re-request); a re-request
-        gets the real EHL result, published twice (the second is a duplicate).
+        gets the real EHL result, published twice (the second is a duplicate). Prints a JSON line
+        per solved request: its iteration, the EhlDiscretization grid points it carried and the
+        reply's.
     python tests/ros_exchange_peer.py trigger SECONDS
         calls /tribodyn/dynamics/solve (std_srvs/Trigger) once and prints the response.
     python tests/ros_exchange_peer.py bad_dynamics SECONDS
@@ -24,7 +26,8 @@ import rclpy  # noqa: E402
 from tribodyn.core.coupling import dynamics_step, ehl_step  # noqa: E402
 from tribodyn.ros_nodes._common import EXCHANGE_QOS, Stop, farray, init  # noqa: E402
 from tribodyn.ros_nodes.dynamics_node import config_from_parameters  # noqa: E402
-from tribodyn.ros_nodes.ehl_node import KIN_ARRAYS, digest, fill_reply, kinematics_from_request  # noqa: E402
+from tribodyn.ros_nodes.ehl_node import (KIN_ARRAYS, digest, discretization_from_request, fill_reply,  # noqa: E402
+                                         kinematics_from_request)
 from tribodyn.core.config import config_from_dict  # noqa: E402
 from tribodyn_msgs.msg import EngagementReply, EngagementRequest  # noqa: E402
 
@@ -45,10 +48,12 @@ def bad_ehl(node, seconds):
             return
         cfg = config_from_dict(json.loads(msg.config_json))
         kin = kinematics_from_request(msg)
-        eng, lub = ehl_step(cfg, kin)
+        eng, lub = ehl_step(cfg, kin, discretization=discretization_from_request(msg, cfg))
         rep = fill_reply(EngagementReply(**base), eng, lub, 0.0)
         pub.publish(rep)
         pub.publish(rep)                                                                     # duplicate
+        print(json.dumps({"iteration": int(msg.iteration), "request_grid_points": int(msg.discretization.grid_points),
+                          "reply_grid_points": int(rep.discretization.grid_points)}), flush=True)
 
     node.create_subscription(EngagementRequest, "engagement_request", on_req, EXCHANGE_QOS)
     print("ready", flush=True)

@@ -30,7 +30,7 @@ import rclpy
 from tribodyn.ros_nodes._common import (EXCHANGE_QOS, LATCHED_QOS, SNAPSHOT_QOS, STREAM_QOS, init, farray)
 from tribodyn.ros_nodes.dynamics_node import config_from_parameters
 from tribodyn.ros_nodes.ehl_node import KIN_ARRAYS, digest, fill_reply, kinematics_from_request
-from tribodyn_msgs.msg import EhlSnapshot, EngagementReply, EngagementRequest, SensorBlock, SolutionSummary
+from tribodyn_msgs.msg import EhlDiscretization, EhlSnapshot, EngagementReply, EngagementRequest, SensorBlock, SolutionSummary
 NAN, INF = float("nan"), float("inf")
 mode, items = sys.argv[1], json.loads(sys.argv[2])
 init([])
@@ -117,6 +117,12 @@ def requests():
             setattr(m, k, v)
         return m
 
+    def disc(**bad):
+        d = EhlDiscretization(amax_m=1e-4, grid_points=128, steps=100, t_start_s=0.0, t_end_s=1e-3, rough=True)
+        for k, v in bad.items():
+            setattr(d, k, v)
+        return d
+
     def arr(name, i, v):
         a = np.array(getattr(kin, name), float); a[i] = v
         return farray(a)
@@ -132,7 +138,9 @@ def requests():
            req("req-json-garbage", cfg_json="{not json"), req("req-json-list", cfg_json="[1, 2]"),
            req("req-json-null", cfg_json="null"),
            req("req-config-invalid", cfg_json=json.dumps(dict(json.loads(cj), ehl=dict(json.loads(cj)["ehl"],
-                                                                                       grid_points=-3))))]
+                                                                                       grid_points=-3)))),
+           req("req-disc-grid", discretization=disc(grid_points=2)), req("req-disc-steps", discretization=disc(steps=0)),
+           req("req-disc-amax", discretization=disc(amax_m=NAN)), req("req-disc-span", discretization=disc(t_end_s=-1.0))]
     wait_subs(pub, 1)
     spin(2.0)                  # the EHL node's /diagnostics publisher meets the test's listener
     for m in bad:

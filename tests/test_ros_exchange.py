@@ -57,9 +57,22 @@ def test_dynamics_node_rejects_bad_replies_and_re_requests(tmp_path):
         assert p.returncode == 0, p.stdout + p.stderr
     finally:
         peer.send_signal(signal.SIGINT)
-        peer.communicate(timeout=30)
+        peer_out, _ = peer.communicate(timeout=30)
         _stop(lst)
     got = json.loads(out.read_text())
+    # the dynamics node sends each reply's EHL grid and time steps back with the next request
+    # (EhlDiscretization: a restarted EHL node keeps a rough run's discrete map)
+    by_iteration = {}                 # a slow solve may be re-requested and solved again: same request
+    for ln in peer_out.splitlines():
+        if ln.startswith("{"):
+            s = json.loads(ln)
+            by_iteration.setdefault(s["iteration"], []).append(s)
+    assert sorted(by_iteration) == list(range(1, len(by_iteration) + 1)) and len(by_iteration) >= 2, peer_out
+    assert all(all(s == v[0] for s in v) for v in by_iteration.values()), peer_out
+    solved = [by_iteration[k][0] for k in sorted(by_iteration)]
+    assert solved[0]["request_grid_points"] == 0
+    for prev, cur in zip(solved, solved[1:]):
+        assert cur["request_grid_points"] == prev["reply_grid_points"] > 0, solved
     # every /diagnostics status is also logged by the node (its log has no discovery race)
     text = p.stderr
     for expected in ("[tribodyn.dynamics]: rejected malformed reply", "[tribodyn.dynamics]: rejected stale reply (iteration",

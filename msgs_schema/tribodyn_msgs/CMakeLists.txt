@@ -10,6 +10,7 @@ set(msg_files
   "msg/EngagementRequest.msg"
   "msg/EngagementReply.msg"
   "msg/EhlDiagnostics.msg"
+  "msg/EhlDiscretization.msg"
   "msg/EhlSnapshot.msg"
   "msg/SolutionSummary.msg"
   "msg/SensorBlock.msg"

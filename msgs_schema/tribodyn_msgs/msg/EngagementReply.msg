@@ -23,3 +23,4 @@ float64[] ehl_engagement_position  # s at the EHL time steps [mesh periods]
 float64[] f1_n                   # F1 surface traction on the pinion (Eq. 9a) [N], on ehl_engagement_position
 float64[] f2_n                   # F2 surface traction on the gear (Eq. 9b) [N]
 EhlDiagnostics diagnostics
+EhlDiscretization discretization  # the grid and time steps this engagement used (grid_points 0: none kept)

@@ -20,3 +20,4 @@ float64[] u1_m_s                 # instantaneous pinion surface velocity [m/s] (
 float64[] u2_m_s                 # instantaneous gear surface velocity [m/s] (Eq. 4b)
 float64[] u1_kinematic_m_s       # nominal R1 w1 [m/s]
 float64[] u2_kinematic_m_s       # nominal R2 w2 [m/s]
+EhlDiscretization discretization  # the run's last reply's (grid_points 0 at iteration 1): see EhlDiscretization
