@@ -10,7 +10,8 @@ residual, and two figures of parallel efficiency:
 - utilisation, sum(point times in the sweep) / (workers x wall time): how busy the workers were;
 - speed-up efficiency, T_1 / (workers x T_w) over a subset of the sweep's points (every k-th rough
   one, TRIBODYN_BENCH_EFFICIENCY_POINTS, default 8) run once on one worker and once on all: this
-  one also counts what two workers cost each other (shared caches and memory bandwidth).
+  one also counts what two workers cost each other (shared caches and memory bandwidth), and the
+  imbalance of so few points. TRIBODYN_BENCH_SWEEP=0 skips the point and the sweep (efficiency only).
 Targets (issue 5, Rq 0.66 um at the paper's resolution): <= 15 s a point, the 3-roughness sweep
 <= 10 min, efficiency >= 85 %. TRIBODYN_BENCH_PLAN=rough uses the report's "rough" plan grid (128
 EHL nodes, dx <= 8 um, 64 positions a cycle, at most 12 feedbacks): not the paper's resolution (dx
@@ -56,6 +57,21 @@ def _run(jobs, workers, label):
     return time.perf_counter() - t, out
 
 
+def _sweep(jobs, labels, rqs, freqs, workers):
+    wall, out = _run(jobs, workers, "Fig. 5 sweep")
+    times = np.array([o[0] for o in out])
+    print("   Rq[um]  fm[Hz]   s      feedbacks  residual   converged")
+    for (rq, f), o in zip(labels, out):
+        print(f"   {rq:5.2f}  {f:6.0f}  {o[0]:7.1f}  {o[2]:5d}     {o[3]:9.2e}  {o[1]}")
+    for rq in rqs:
+        sel = [i for i, lab in enumerate(labels) if lab[0] == rq]
+        print(f"   Rq {rq} um: {times[sel].sum():.1f} s of point time, mean {times[sel].mean():.1f} s, "
+              f"max {times[sel].max():.1f} s")
+    print(f"Fig. 5 sweep ({len(rqs)} surfaces x {len(freqs)} points = {len(jobs)}): {wall:.1f} s wall on {workers} "
+          f"workers ({wall / 60:.2f} min; target <= 10 min for 3 x 31); converged {sum(o[1] for o in out)}/{len(out)}")
+    print(f"utilisation: sum of point times / (workers x wall) = {times.sum() / (workers * wall):.1%}", flush=True)
+
+
 def main(argv=None):
     plan = os.environ.get("TRIBODYN_BENCH_PLAN", "")
     if plan:
@@ -70,14 +86,16 @@ def main(argv=None):
     workers = int(os.environ.get("TRIBODYN_BENCH_WORKERS", "0")) or os.cpu_count() or 1
     base = load_config(None, ov)
     print(f"settings: {ov or 'defaults'}; surfaces Rq {rqs} um; {workers} workers")
+    sweep = os.environ.get("TRIBODYN_BENCH_SWEEP", "1") != "0"
     cfg = base.replace(roughness=Roughness.from_rq(rqs[-1] * 1e-6))
     solve_coupled(with_frequency(base, 2150.0))          # warm: numba caches, imports
-    t = time.perf_counter()
-    r = solve_coupled(with_frequency(cfg, 3000.0))
-    t_point = time.perf_counter() - t
-    print(f"one coupled point (3000 Hz, Rq {rqs[-1]} um, {grid} EHL nodes configured): {t_point:.2f} s, "
-          f"{r.iterations} EHL feedbacks, residual {r.residual:.2e}, converged {r.converged} "
-          f"(target <= 15 s at Rq 0.66, N >= 1024, dx <= 1 um)", flush=True)
+    if sweep:
+        t = time.perf_counter()
+        r = solve_coupled(with_frequency(cfg, 3000.0))
+        t_point = time.perf_counter() - t
+        print(f"one coupled point (3000 Hz, Rq {rqs[-1]} um, {grid} EHL nodes configured): {t_point:.2f} s, "
+              f"{r.iterations} EHL feedbacks, residual {r.residual:.2e}, converged {r.converged} "
+              f"(target <= 15 s at Rq 0.66, N >= 1024, dx <= 1 um)", flush=True)
     freqs = sweep_frequencies(500.0, 3500.0, 100.0, "up")
     jobs, labels = [], []
     for rq in rqs:
@@ -85,18 +103,8 @@ def main(argv=None):
         seeds = run_sweep(c, freqs, uncoupled_point).results
         jobs += [(with_frequency(c, f), restart_state(s)) for f, s in zip(freqs, seeds)]
         labels += [(rq, float(f)) for f in freqs]
-    wall, out = _run(jobs, workers, "Fig. 5 sweep")
-    times = np.array([o[0] for o in out])
-    print("   Rq[um]  fm[Hz]   s      feedbacks  residual   converged")
-    for (rq, f), o in zip(labels, out):
-        print(f"   {rq:5.2f}  {f:6.0f}  {o[0]:7.1f}  {o[2]:5d}     {o[3]:9.2e}  {o[1]}")
-    for rq in rqs:
-        sel = [i for i, lab in enumerate(labels) if lab[0] == rq]
-        print(f"   Rq {rq} um: {times[sel].sum():.1f} s of point time, mean {times[sel].mean():.1f} s, "
-              f"max {times[sel].max():.1f} s")
-    print(f"Fig. 5 sweep ({len(rqs)} surfaces x {len(freqs)} points = {len(jobs)}): {wall:.1f} s wall on {workers} "
-          f"workers ({wall / 60:.2f} min; target <= 10 min for 3 x 31); converged {sum(o[1] for o in out)}/{len(out)}")
-    print(f"utilisation: sum of point times / (workers x wall) = {times.sum() / (workers * wall):.1%}", flush=True)
+    if sweep:
+        _sweep(jobs, labels, rqs, freqs, workers)
     if workers > 1:
         k = int(os.environ.get("TRIBODYN_BENCH_EFFICIENCY_POINTS", "8"))
         rough = [i for i, lab in enumerate(labels) if lab[0] > 0] or list(range(len(jobs)))
