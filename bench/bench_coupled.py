@@ -88,8 +88,8 @@ def main(argv=None):
     print(f"settings: {ov or 'defaults'}; surfaces Rq {rqs} um; {workers} workers")
     sweep = os.environ.get("TRIBODYN_BENCH_SWEEP", "1") != "0"
     cfg = base.replace(roughness=Roughness.from_rq(rqs[-1] * 1e-6))
-    solve_coupled(with_frequency(base, 2150.0))          # warm: numba caches, imports
     if sweep:
+        solve_coupled(with_frequency(base, 2150.0))      # warm: numba caches, imports (the pools' workers warm themselves)
         t = time.perf_counter()
         r = solve_coupled(with_frequency(cfg, 3000.0))
         t_point = time.perf_counter() - t
