@@ -550,7 +550,7 @@ class _FBFactor:
         b = np.array(r, dtype=float)
         if self.S.size:
             kern.eliminate_runs(_NO_COLUMNS, b, self.S, self.sdiag, self.ssub)
-        x = sla.lu_solve(self.lu, b[self.rows], check_finite=False)
+        x, _ = lapack.dgetrs(*self.lu, b[self.rows])
         if not self.S.size:
             return x
         d = np.empty_like(b)
@@ -693,10 +693,32 @@ class _Solver:
         return d if ok else None
 
     def _fb_system(self, p, h0, theta, st: _Step):
-        """Fields and rows of the Fischer-Burmeister system (see solve_fb) at (p, h0, theta)."""
+        """Fields and rows of the Fischer-Burmeister system (see solve_fb) at (p, h0, theta), by one
+        kernel (ehl_kernels.fb_fields; _fb_system_reference is the same by _fields, _residual and
+        _fischer_burmeister)."""
+        grid, lb = self.grid, self.lb
+        x = grid.x
+        h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
+        self.n_fft += 1
+        m_old = st.m_old if st.inv_dt else h
+        (rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, op, dop, resid, da, db, gap) = kern.fb_fields(
+            p, h, theta, m_old, float(st.inv_dt), st.ur, st.us, grid.dx, st.w, self.p_scale, CONTACT_FILM_M,
+            FB_GAP_SCALE, OPEN_WIDTH, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0)
+        F = _Fields()
+        F.h, F.rho, F.drho, F.eta, F.dlneta, F.etas, F.contact = h, rho, drho, eta, dlneta, etas, contact
+        F.f, F.fh, F.fp, F.m, F.carry, F.theta, F.open, F.dopen = f, fh, fp, m, m, theta, op, dop
+        F.cav = np.zeros(p.shape[0], dtype=bool)
+        return F, resid, da, db, gap
+
+    def _fb_bands(self, p, F: _Fields, st: _Step):
+        """_bands (end rows fixed) and _theta_bands of the Fischer-Burmeister system, by one kernel."""
+        return kern.fb_bands(p, F.h, F.f, F.fh, F.fp, F.rho, F.drho, F.m, F.theta, F.open, F.dopen, st.ur,
+                             float(st.inv_dt), self.grid.dx, CONTACT_FILM_M)
+
+    def _fb_system_reference(self, p, h0, theta, st: _Step):
+        """_fb_system by the numpy field functions (the reference the kernel is tested against)."""
         grid, dx, ps = self.grid, self.grid.dx, self.p_scale
         F = _fields(p, h0, st, grid, self.lb, None, theta)
-        self.n_fft += 1
         R = _residual(p, F, st, dx)
         R[0], R[-1] = p[0], p[-1]
         a_p = p / ps
@@ -758,8 +780,7 @@ class _Solver:
         den = np.where(pb, a1 * a1 + b1 * b1, 1.0)
         a_part = np.where(pb, -phi * a1 / den, 0.0)
         t_part = np.where(pb, phi * b1 / den, 0.0)
-        ap, ah = _bands(p, F, st, dx, ends)
-        tsub, tdiag = _theta_bands(F, st, dx)
+        ap, ah, tsub, tdiag = self._fb_bands(p, F, st)
         dp_part = ps * a_part
         Kdp = grid.deflect(dp_part)
         self.n_fft += 1
@@ -816,8 +837,8 @@ class _Solver:
         # rows of S: L t_S + J[S] x = b[S], L lower bidiagonal (sub-diagonal inside a run only)
         kern.eliminate_runs(J, np.zeros(m), S, sdiag, ssub)
         rows = np.concatenate([keep, np.arange(n, m)])
-        f = _FBFactor(n, G, S, keep, rows, sdiag, ssub, J[S],
-                      sla.lu_factor(J[rows], overwrite_a=True, check_finite=False), rs)
+        lu, piv, _ = lapack.dgetrf(J[rows], overwrite_a=True)   # LAPACK directly: scipy's wrappers cost ~1/3 of a small LU
+        f = _FBFactor(n, G, S, keep, rows, sdiag, ssub, J[S], (lu, piv), rs)
         if self.lu_reuse:
             self.fb_factor = f
         return f.solve(rhs * rs), rs

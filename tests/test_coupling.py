@@ -97,18 +97,25 @@ class CoupledPoints:
 
 
 # the points the tests below reach today, slowest first (others are submitted when asked for)
-EAGER = [(1700.0, 0.66), (1700.0, 0.3), (1450.0, 0.3), (3000.0, 0.66), (2150.0, 0.3), (1700.0, 0.3, 60.0),
+EAGER = [(1700.0, 0.3), (1450.0, 0.3), (3000.0, 0.66), (2150.0, 0.3), (1700.0, 0.3, 60.0),
          (3000.0, 0.3), (1700.0, 0.3, 30.0), (1700.0, 0.0), (3000.0, 0.0)]
+# the slow tier (`make test-slow`, also run by .ci/run): 1700 Hz Rq 0.66 needs 7 feedbacks, ~250 s
+# alone, as long as all the points above on 2 workers; the default suite leaves it out and says so
+SLOW_POINT = (1700.0, 0.66)
+slow = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def points():
+def points(request):
+    eager = list(EAGER)
+    if any(item.get_closest_marker("slow") and item.module is request.module for item in request.session.items):
+        eager.insert(0, SLOW_POINT)             # slowest first: it sets the pool's wall time
     with pytest.MonkeyPatch.context() as mp:   # the 2 workers are spawned by the first 2 submits
         for name in BLAS_THREAD_VARIABLES:      # set here so that they are undone afterwards
             mp.setenv(name, "1")
         pool = default_executor(2)
         pts = CoupledPoints(pool)
-        for key in EAGER:
+        for key in eager:
             pts.submit(*key)
     yield pts
     pool.shutdown(wait=True, cancel_futures=True)
@@ -117,7 +124,7 @@ def points():
 @pytest.mark.parametrize("f_hz, rq_um, t_c", [
     (1450.0, 0.0, 90.0), (2150.0, 0.0, 90.0), (3000.0, 0.0, 90.0),
     (1700.0, 0.3, 30.0), (1700.0, 0.3, 60.0), (1700.0, 0.3, 90.0), (2150.0, 0.3, 90.0), (3000.0, 0.3, 90.0),
-    (3000.0, 0.66, 90.0), (1450.0, 0.3, 90.0), (1700.0, 0.66, 90.0),
+    (3000.0, 0.66, 90.0), (1450.0, 0.3, 90.0), pytest.param(1700.0, 0.66, 90.0, marks=slow),
 ])
 def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
     r = solved[(f_hz, rq_um)] if rq_um == 0 else request.getfixturevalue("points").converged(f_hz, rq_um, t_c)
@@ -147,11 +154,18 @@ def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
 
 
 def test_fbx_at_1700hz_rises_with_roughness(points):
-    fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3, 0.66)]
+    fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3)]
     # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.54 N,
-    # Rq 0.3 187.7 N, Rq 0.66 1892 N (all converged). Asserted: each roughness above twice the
-    # smoother one (boundary friction at the contacts forces the transverse motion)
-    assert fbx[1] > 2.0 * fbx[0] and fbx[2] > 2.0 * fbx[1], fbx
+    # Rq 0.3 187.7 N (converged). Asserted: the rough one above twice the smooth one (boundary
+    # friction at the contacts forces the transverse motion). Rq 0.66: the slow tier, below
+    assert fbx[1] > 2.0 * fbx[0], fbx
+
+
+@slow
+def test_fbx_at_1700hz_rises_further_at_rq_0p66(points):
+    fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.3, 0.66)]
+    # as above, one roughness further: measured Rq 0.3 187.7 N, Rq 0.66 1892 N. Asserted: twice
+    assert fbx[1] > 2.0 * fbx[0], fbx
 
 
 def test_fbx_at_1700hz_lowest_at_60c_for_rq_0p3(points):
@@ -301,17 +315,30 @@ def test_anderson_never_feeds_a_negative_mesh_damping():
     assert mixer.restarts == 0
 
 
+def _assert_one_discrete_map(r, key, max_feedbacks):
+    log = r.engagement_log
+    assert len({e["steps"] for e in log}) == 1 and len({e["grid_points"] for e in log}) == 1, key
+    assert all(any("kept" in n for n in e["notes"]) for e in log[1:]), key
+    assert log[-1]["warm_steps"] > 0.5 * log[-1]["steps"], key
+    assert r.iterations <= max_feedbacks, (key, r.residual_history)
+
+
 def test_the_loop_iterates_one_discrete_map(points):
     # every feedback after the first keeps the first one's EHL grid and time steps (so the warm starts
     # fit) and converges in few feedbacks: measured 1450 Hz Rq 0.3 3 feedbacks, 929 steps each,
-    # warm 0, 20, 629; 1700 Hz Rq 0.66 6 feedbacks, the last 918 of 1044 steps warm
-    for key in ((1450.0, 0.3), (1700.0, 0.66)):
-        r = points.converged(*key)
-        log = r.engagement_log
-        assert len({e["steps"] for e in log}) == 1 and len({e["grid_points"] for e in log}) == 1, key
-        assert all(any("kept" in n for n in e["notes"]) for e in log[1:]), key
-        assert log[-1]["warm_steps"] > 0.5 * log[-1]["steps"], key
-        assert r.iterations <= 6, (key, r.residual_history)
+    # warm 0, 20, 629
+    _assert_one_discrete_map(points.converged(1450.0, 0.3), (1450.0, 0.3), 4)
+
+
+@slow
+def test_the_loop_iterates_one_discrete_map_near_resonance_at_rq_0p66(points):
+    # the same at 1700 Hz Rq 0.66, where the loop contracts by only ~2-4x a feedback: measured 7
+    # feedbacks (8.9e-3 9.5e-4 2.1e-4 1.2e-4 4.7e-5 1.0e-5 4.1e-6), 889 of the last engagement's 1044
+    # steps warm. Before the fused field kernel (same formulas, other round-off) 6 feedbacks
+    # (8.9e-3 9.9e-4 1.1e-4 7.1e-5 3.0e-5 4.1e-6): at this point the EHL map moves by ~1e-4 in
+    # Eq. 12's measure under round-off (different Newton paths and split steps), so the count is
+    # asserted with that one feedback of margin, not tighter
+    _assert_one_discrete_map(points.converged(*SLOW_POINT), SLOW_POINT, 7)
 
 
 def test_anderson_loop_reaches_the_plain_loops_point(solved):

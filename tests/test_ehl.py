@@ -551,6 +551,36 @@ def test_fischer_burmeister_newton_step_and_jacobian(monkeypatch):
     assert np.max(np.abs(dpk - dp)) <= 1e-3 * np.max(np.abs(dp))
 
 
+def test_fused_field_kernel_equals_the_numpy_reference(monkeypatch):
+    # the Newton iteration evaluates the Fischer-Burmeister system by one numba pass
+    # (ehl_kernels.fb_fields); the numpy functions _fields, _residual, _fischer_burmeister stay the
+    # reference. States with asperity contacts (h <= h_c), cavitated and partly filled nodes and a
+    # few slightly negative pressures (a Newton iterate can be): every field and row must agree to
+    # round-off (measured 1e-15 relative; asserted 1e-12 of each quantity's scale)
+    seen = step20_state(monkeypatch)
+    S, st, n = seen["solver"], seen["st"], seen["n"]
+    rng = np.random.default_rng(7)
+    p = seen["p"].copy()
+    p[rng.choice(n, 5, replace=False)] = -1e-3 * S.p_scale
+    th = np.minimum(seen["theta"], 1.0) - 0.05 * rng.random(n)
+    for h0 in (seen["h0"], seen["h0"] - 2e-8):      # the second closes more gaps to the contact film
+        F, r, da, db, gap = S._fb_system(p, h0, th, st)
+        Fr, rr, dar, dbr, gapr = S._fb_system_reference(p, h0, th, st)
+        assert np.count_nonzero(Fr.contact) > 0 and np.count_nonzero(th < 1.0) > n // 10
+        assert np.array_equal(gap, gapr) and np.array_equal(F.contact, Fr.contact)
+        for name in ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "m", "carry", "open", "dopen"):
+            a, b = getattr(F, name), getattr(Fr, name)
+            assert np.max(np.abs(a - b)) <= 1e-12 * max(np.max(np.abs(b)), 1e-300), name
+        for a, b, name in ((r[:n], rr[:n], "Reynolds"), (r[n:], rr[n:], "phi and load"), (da, dar, "da"), (db, dbr, "db")):
+            assert np.max(np.abs(a - b)) <= 1e-12 * max(np.max(np.abs(b)), 1.0), name
+        # and the Jacobian's bands (ehl_kernels.fb_bands against _bands with the end rows fixed, _theta_bands)
+        ends = np.zeros(n, dtype=bool)
+        ends[0] = ends[-1] = True
+        ref = (*ehl._bands(p, Fr, st, S.grid.dx, ends), *ehl._theta_bands(Fr, st, S.grid.dx))
+        for a, b, name in zip(S._fb_bands(p, F, st), ref, ("ap", "ah", "tsub", "tdiag")):
+            assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b)), name
+
+
 def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution(monkeypatch):
     # the previous solution under the moved roughness of step 20 (the predictor's input)
     seen = step20_state(monkeypatch)
