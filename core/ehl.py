@@ -129,6 +129,7 @@ CHORD_RATE = 0.5                 # a reused LU is refreshed when a chord step co
 WOODBURY_MAX = 24                # more changed rows than this: refactorise
 LINE_SEARCH = 4                  # step halvings tried when the residual norm does not fall
 FB_LINE_SEARCH = 8               # ... Fischer-Burmeister (measured, reduced grid, Rq 0.66 um: 4 trials 38.8, 6 or 8 24.8 Newton iterations a step)
+FB_NONMONOTONE = 8               # ... a trial accepted against the largest of the last 8 merits (measured, reduced grid, 3000 Hz, one engagement: Rq 0.3 19.4 -> 14.5 s, Rq 0.66 25.5 -> 21.9 s, same solution; M = 3, 12, 20 less; N = 1024 window 181 -> 177 ms a step)
 BDF2 = True                      # second-order squeeze term (backward Euler at the first step and in substeps)
 POLISH_SPLITS = True             # after a split, solve the unsplit step from the substeps' end (advance)
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
@@ -936,6 +937,7 @@ class _Solver:
         F, resid, da, db, gap = self._fb_system(p, h0, theta, st)
         mx = math.inf
         self.last_step = 1.0
+        merits = []
         for it in range(max_iter):
             dp, dth, dh0 = self._fb_step(p, F, resid, da, db, gap, st, krylov)
             rs = self.row_scale
@@ -944,12 +946,17 @@ class _Solver:
             mx = max(np.abs(dp).max() / ps, np.abs(dth).max())
             lam = 1.0 if mx < cap else cap / mx
             m0 = np.linalg.norm(resid * rs)
+            # nonmonotone acceptance (Grippo, Lampariello & Lucidi 1986): against the largest of the last
+            # FB_NONMONOTONE merits, so that a step across a kink of the semismooth system that raises
+            # the merit once is not cut down to 1/128
+            merits.append(m0)
+            mref = max(merits[-FB_NONMONOTONE:])
             for trial in range(FB_LINE_SEARCH):
                 if trial:
                     lam *= 0.5
                 pt, tt, ht = p + lam * dp, theta + lam * dth, h0 + lam * dh0
                 Ft, rt, dat, dbt, gt = self._fb_system(pt, ht, tt, st)
-                if np.linalg.norm(rt * rs) <= (1.0 - 1e-4 * lam) * m0 or mx * lam < TOL_DP:
+                if np.linalg.norm(rt * rs) <= (1.0 - 1e-4 * lam) * mref or mx * lam < TOL_DP:
                     break
             # the last trial is taken (its fields are the ones kept: h0 must be that trial's too;
             # measured: taking h0 half a trial further made the reduced grid's rough steps wander,

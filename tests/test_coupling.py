@@ -50,6 +50,10 @@ def solved():
 #   1700 Hz Rq 0.66:       8.9e-3 9.9e-4 1.1e-4 7.1e-5 3.0e-5 4.1e-6  CONVERGED (1892 N, 187 s)
 #   2150 Hz Rq 0.66:       3.4e-3 6.3e-5 3.8e-6                   CONVERGED (111.8 N, 73 s)
 #   3000 Hz Rq 0.66:       1.2e-2 8.2e-5 1.8e-7                   CONVERGED (34.47 N, cm_max 62.1 N s/m, 41 s)
+# Session 10 (fused field kernels, nonmonotone line search; /tmp script, 2 workers, the 10 points of
+# EAGER + SLOW_POINT): the same residuals and fbx to the digits above, 237 s wall; seconds in the pool
+# 1700 Hz Rq 0.66 202, 1700 Hz Rq 0.3 73, 3000 Hz Rq 0.66 45, 1450 Hz Rq 0.3 42, 2150 Hz Rq 0.3 41,
+# 60 C 35, 3000 Hz Rq 0.3 18, 30 C 9 (this host ran session 8's code 1.5-2x slower than in session 8).
 # Until session 7 the loop stalled at 1e-4 .. 3e-3 at 1450 Hz (Rq 0.3) and at 1400-1700 and 2600-3200 Hz
 # (Rq 0.66) whether plain or Anderson-accelerated: every feedback chose its own EHL time steps
 # (ceil(T max|u| / dx): 1137 <-> 1138 at 2900 Hz) and domain (amax of the peak load), so the EHL map
@@ -99,8 +103,8 @@ class CoupledPoints:
 # the points the tests below reach today, slowest first (others are submitted when asked for)
 EAGER = [(1700.0, 0.3), (1450.0, 0.3), (3000.0, 0.66), (2150.0, 0.3), (1700.0, 0.3, 60.0),
          (3000.0, 0.3), (1700.0, 0.3, 30.0), (1700.0, 0.0), (3000.0, 0.0)]
-# the slow tier (`make test-slow`, also run by .ci/run): 1700 Hz Rq 0.66 needs 7 feedbacks, ~250 s
-# alone, as long as all the points above on 2 workers; the default suite leaves it out and says so
+# the slow tier (`make test-slow`, also run by .ci/run): 1700 Hz Rq 0.66 needs 6 feedbacks, 202 s in
+# the pool, about as long as all the points above on 2 workers; the default suite leaves it out
 SLOW_POINT = (1700.0, 0.66)
 slow = pytest.mark.slow
 
@@ -332,12 +336,12 @@ def test_the_loop_iterates_one_discrete_map(points):
 
 @slow
 def test_the_loop_iterates_one_discrete_map_near_resonance_at_rq_0p66(points):
-    # the same at 1700 Hz Rq 0.66, where the loop contracts by only ~2-4x a feedback: measured 7
-    # feedbacks (8.9e-3 9.5e-4 2.1e-4 1.2e-4 4.7e-5 1.0e-5 4.1e-6), 889 of the last engagement's 1044
-    # steps warm. Before the fused field kernel (same formulas, other round-off) 6 feedbacks
-    # (8.9e-3 9.9e-4 1.1e-4 7.1e-5 3.0e-5 4.1e-6): at this point the EHL map moves by ~1e-4 in
-    # Eq. 12's measure under round-off (different Newton paths and split steps), so the count is
-    # asserted with that one feedback of margin, not tighter
+    # the same at 1700 Hz Rq 0.66, where the loop contracts by only ~2-10x a feedback: measured 6
+    # feedbacks (8.9e-3 9.9e-4 1.1e-4 7.1e-5 3.0e-5 4.1e-6), 937 of the last engagement's 1044 steps
+    # warm. With the fused field kernel alone (same formulas, other round-off) it took 7
+    # (8.9e-3 9.5e-4 2.1e-4 1.2e-4 4.7e-5 1.0e-5 4.1e-6): at this point the EHL map moves by ~1e-4 in
+    # Eq. 12's measure with the Newton path (round-off, line search, split steps), so the count is
+    # asserted with one feedback of margin
     _assert_one_discrete_map(points.converged(*SLOW_POINT), SLOW_POINT, 7)
 
 
