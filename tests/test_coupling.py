@@ -111,8 +111,12 @@ slow = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def points(request):
-    eager = list(EAGER)
-    if any(item.get_closest_marker("slow") and item.module is request.module for item in request.session.items):
+    # submit what the selected tests of this module will ask for (the slow tier alone needs only its
+    # point and the 1700 Hz Rq 0.3 one; others are submitted when asked for)
+    mine = [item for item in request.session.items if item.module is request.module]
+    slow_selected = any(item.get_closest_marker("slow") for item in mine)
+    eager = list(EAGER) if not all(item.get_closest_marker("slow") for item in mine) else [(1700.0, 0.3)]
+    if slow_selected:
         eager.insert(0, SLOW_POINT)             # slowest first: it sets the pool's wall time
     with pytest.MonkeyPatch.context() as mp:   # the 2 workers are spawned by the first 2 submits
         for name in BLAS_THREAD_VARIABLES:      # set here so that they are undone afterwards
