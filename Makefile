@@ -26,13 +26,15 @@ run: setup
 # pytest exit 5 (no tests collected) fails like any other error. The default suite leaves out the
 # tests marked slow (minutes each; pytest's summary counts them as deselected); `make test-slow`
 # runs them, and .ci/run runs both.
+PYTEST := $(NETNS) env ROS_LOG_DIR=$(CURDIR)/build/ros_log $(PY) -m pytest -q
+
 test: setup
-	$(NETNS) env ROS_LOG_DIR=$(CURDIR)/build/ros_log $(PY) -m pytest -q -m "not slow" tests; rc=$$?; \
+	$(PYTEST) -m "not slow" tests; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test: no tests were collected: failing" >&2; fi; \
 	  echo "make test: the tests marked slow were left out (deselected above); make test-slow runs them"; exit $$rc
 
 test-slow: setup
-	$(NETNS) env ROS_LOG_DIR=$(CURDIR)/build/ros_log $(PY) -m pytest -q -m slow tests; rc=$$?; \
+	$(PYTEST) -m slow tests; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "make test-slow: no tests were collected: failing" >&2; fi; exit $$rc
 
 bench: setup

@@ -261,13 +261,18 @@ class _Fields:
     __slots__ = ("h", "rho", "drho", "eta", "dlneta", "etas", "f", "fh", "fp", "contact", "m", "carry", "cav", "theta", "open", "dopen")
 
 
+def _film(p, h0, st: _Step, grid: Grid) -> np.ndarray:
+    """Film thickness (Eq. 6): h0 + x^2 / 2R + elastic deflection - roughness S1 + S2."""
+    x = grid.x
+    return h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
+
+
 def _fields(p, h0, st: _Step, grid: Grid, lb: _Lub, cav: np.ndarray | None, theta: np.ndarray | None = None) -> _Fields:
     """Film, lubricant properties, flow coefficient and their derivatives for pressure p; cav is the
     cavitated set used for the mass carried through cavitation (active set), or theta the fill
     fraction of every node (complementarity "fischer_burmeister": mass rho theta h)."""
     F = _Fields()
-    x = grid.x
-    h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
+    h = _film(p, h0, st, grid)
     # lubricant properties at p >= 0 (lb clips); a Fischer-Burmeister iterate may be slightly negative,
     # where they do not depend on p
     rho, drho = lb.rho(p)
@@ -698,8 +703,7 @@ class _Solver:
         kernel (ehl_kernels.fb_fields; _fb_system_reference is the same by _fields, _residual and
         _fischer_burmeister)."""
         grid, lb = self.grid, self.lb
-        x = grid.x
-        h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
+        h = _film(p, h0, st, grid)
         self.n_fft += 1
         m_old = st.m_old if st.inv_dt else h
         (rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, op, dop, resid, da, db, gap) = kern.fb_fields(
@@ -987,8 +991,7 @@ class _Solver:
         brings them back to h_c (the small elastic contact problem K_AA dp_A = h_c - h_A; nodes with
         dp < 0 leave A, nodes the deflection closes join it)."""
         grid = self.grid
-        x = grid.x
-        h = h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
+        h = _film(p, h0, st, grid)
         self.n_fft += 1
         hc = CONTACT_FILM_M
         act = h < hc

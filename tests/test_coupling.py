@@ -111,13 +111,10 @@ slow = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def points(request):
-    # submit what the selected tests of this module will ask for (the slow tier alone needs only its
-    # point and the 1700 Hz Rq 0.3 one; others are submitted when asked for)
-    mine = [item for item in request.session.items if item.module is request.module]
-    slow_selected = any(item.get_closest_marker("slow") for item in mine)
-    eager = list(EAGER) if not all(item.get_closest_marker("slow") for item in mine) else [(1700.0, 0.3)]
-    if slow_selected:
-        eager.insert(0, SLOW_POINT)             # slowest first: it sets the pool's wall time
+    # submit ahead what the selected tiers ask for, slowest first (any other point when asked for)
+    slow_marks = [bool(item.get_closest_marker("slow")) for item in request.session.items
+                  if item.module is request.module]
+    eager = ([SLOW_POINT] if any(slow_marks) else []) + (EAGER if not all(slow_marks) else [])
     with pytest.MonkeyPatch.context() as mp:   # the 2 workers are spawned by the first 2 submits
         for name in BLAS_THREAD_VARIABLES:      # set here so that they are undone afterwards
             mp.setenv(name, "1")
