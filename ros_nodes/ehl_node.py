@@ -116,6 +116,12 @@ class EhlNode(Node):
         self.cache_size = declare(self, "reply_cache", 4, "replies kept for re-requests", 1, 1000)
         self.heartbeat_s = declare(self, "heartbeat_period_s", 2.0, "period of the STATUS_IN_PROGRESS replies while "
                                    "solving [s] (0: none)", 0.0, 3600.0)
+        # a reply published before a subscriber's reader is matched is lost to it (volatile QoS):
+        # measured, CI under load, the recorder missed iteration 1's reply although the dynamics
+        # node had seen it on engagement_request (discovery is per pair of participants)
+        self.wait_reply_n = declare(self, "wait_for_reply_subscribers", 1, "subscribers of engagement_reply to "
+                                    "wait for before the first reply (the dynamics node, + the recorder)", 0, 100)
+        self.wait_reply_s = declare(self, "wait_timeout_s", 10.0, "longest wait for them [s]", 0.0, 3600.0)
         self.coupling = coupling_module()
         self.diag = Diagnostics(self)
         self.pub = self.create_publisher(EngagementReply, "engagement_reply", EXCHANGE_QOS)
@@ -138,6 +144,17 @@ class EhlNode(Node):
             cfg = config_from_dict(json.loads(msg.config_json), source="engagement_request.config_json")
             self.configs = {msg.config_digest: cfg}       # one run at a time: keep the newest only
         return cfg
+
+    def _wait_for_reply_subscribers(self, ident):
+        """Bounded wait until engagement_reply has wait_for_reply_subscribers matched readers (the
+        count comes from the DDS layer: no spinning needed)."""
+        t_end = time.monotonic() + self.wait_reply_s
+        while self.pub.get_subscription_count() < self.wait_reply_n and time.monotonic() < t_end:
+            time.sleep(0.02)
+        got = self.pub.get_subscription_count()
+        if got < self.wait_reply_n:
+            self.diag.report("warn", f"only {got} of {self.wait_reply_n} subscribers on engagement_reply; "
+                             "replying anyway", **ident)
 
     def on_request(self, msg: EngagementRequest):
         key = (msg.run_id, int(msg.iteration))
@@ -213,6 +230,7 @@ class EhlNode(Node):
             stop.set()
             if beat is not None:
                 beat.join()
+        self._wait_for_reply_subscribers(ident)
         reply.header.stamp = self.get_clock().now().to_msg()
         self.pub.publish(reply)
         self.solved += 1

@@ -23,6 +23,8 @@
     snapshots: 5
     reply_cache: 4
     heartbeat_period_s: 2.0
+    wait_for_reply_subscribers: 1
+    wait_timeout_s: 10.0
 
 /tribodyn/sensor_publisher:
   ros__parameters:

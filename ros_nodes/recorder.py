@@ -153,9 +153,27 @@ class Recorder(Node):
             self.writer.flush()
             self.unflushed = 0
 
+    def drain(self, quiet_s: float = 0.25, limit_s: float = 3.0):
+        """Take the messages already in our readers' queues before the file closes: a stop signal
+        ends the spin loop with them queued (measured, CI under load: the last 2 of 25 reliable
+        stream blocks were acknowledged to the publisher but never written). Bounded: until no
+        message came for quiet_s, at most limit_s."""
+        if self.closed or not rclpy.ok():
+            return
+        t_end = time.monotonic() + limit_s
+        last, n = time.monotonic(), self.count
+        while time.monotonic() < t_end and time.monotonic() - last < quiet_s:
+            rclpy.spin_once(self, timeout_sec=0.05)
+            if self.count != n:
+                last, n = time.monotonic(), self.count
+
     def close(self):
         if self.closed:
             return
+        try:
+            self.drain()
+        except Exception as exc:   # the file is closed whatever the drain met (e.g. a context shut down)
+            self.get_logger().warning(f"drain before close: {exc}")
         self.closed = True
         self.writer.finish()
         self.stream.flush()

@@ -25,6 +25,7 @@ apply_loopback_env()
 
 import rclpy  # noqa: E402,F401
 from rclpy.node import Node  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.time import Time  # noqa: E402
 
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
@@ -37,6 +38,7 @@ from ._common import SOLUTION_SIGNALS  # noqa: E402
 from ._common import node_main  # noqa: E402
 
 FRAMES = ("pinion_bearing", "gear_bearing")
+ACK_TIMEOUT_S = 5.0     # reliable stream: longest wait, at its end, for the readers' acknowledgements
 
 
 class PeriodicSignals:
@@ -134,6 +136,14 @@ class SensorPublisher(Node):
         if self.sent >= self.total:
             wall = time.monotonic() - self.wall0
             cpu = time.process_time() - self.cpu0
+            # reliable: "complete" once every reader acknowledged every block (the suite stops the
+            # publisher on that status; best effort returns at once)
+            deadline = time.monotonic() + ACK_TIMEOUT_S
+            unacked = [p.topic_name for p in (self.pub, self.dte_pub, *self.wrench_pubs)
+                       if not p.wait_for_all_acked(Duration(nanoseconds=int(1e9 * max(0.0, deadline - time.monotonic()))))]
+            if unacked:
+                self.diag.report("warn", f"not acknowledged within {ACK_TIMEOUT_S:g} s on {', '.join(unacked)}",
+                                 run_id=self.run_id)
             self.state = "complete"
             self.diag.report(*self._honest("stream complete"), run_id=self.run_id, blocks=self.seq,
                              samples=self.sent, channels=len(SENSOR_CHANNELS), wall_s=f"{wall:.3f}",

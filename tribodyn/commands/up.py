@@ -39,6 +39,7 @@ def _params(args, cfg, record: Path, rrd: Path, n_wait_sensors: int) -> dict:
               noise_std_dte_m=float(args.noise_dte), noise_seed=int(args.seed), wait_for_subscribers=n_wait_sensors,
               block_size=int(args.block_size))
     p["/tribodyn/recorder"]["ros__parameters"]["output"] = str(record)
+    p["/tribodyn/ehl"]["ros__parameters"]["wait_for_reply_subscribers"] = 2     # the dynamics node and the recorder
     if args.reliable_stream:             # lossless: the publisher is paced by the recorder's acknowledgements
         sp["stream_reliability"] = "reliable"
         p["/tribodyn/recorder"]["ros__parameters"]["stream_reliability"] = "reliable"
