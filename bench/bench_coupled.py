@@ -11,7 +11,8 @@ residual, and two figures of parallel efficiency:
 - speed-up efficiency, T_1 / (workers x T_w) over a subset of the sweep's points (every k-th rough
   one, TRIBODYN_BENCH_EFFICIENCY_POINTS, default 8) run once on one worker and once on all: this
   one also counts what two workers cost each other (shared caches and memory bandwidth), and the
-  imbalance of so few points. TRIBODYN_BENCH_SWEEP=0 skips the point and the sweep (efficiency only).
+  imbalance of so few points. TRIBODYN_BENCH_SWEEP=0 skips the point and the sweep (efficiency only),
+  TRIBODYN_BENCH_EFFICIENCY_POINTS=0 the efficiency.
 Targets (issue 5, Rq 0.66 um at the paper's resolution): <= 15 s a point, the 3-roughness sweep
 <= 10 min, efficiency >= 85 %. TRIBODYN_BENCH_PLAN=rough uses the report's "rough" plan grid (128
 EHL nodes, dx <= 8 um, 64 positions a cycle, at most 12 feedbacks): not the paper's resolution (dx
@@ -105,8 +106,8 @@ def main(argv=None):
         labels += [(rq, float(f)) for f in freqs]
     if sweep:
         _sweep(jobs, labels, rqs, freqs, workers)
-    if workers > 1:
-        k = int(os.environ.get("TRIBODYN_BENCH_EFFICIENCY_POINTS", "8"))
+    k = int(os.environ.get("TRIBODYN_BENCH_EFFICIENCY_POINTS", "8"))
+    if workers > 1 and k > 0:
         rough = [i for i, lab in enumerate(labels) if lab[0] > 0] or list(range(len(jobs)))
         pick = [rough[int(j)] for j in np.linspace(0, len(rough) - 1, min(k, len(rough)))]
         sub = [jobs[i] for i in pick]

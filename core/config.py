@@ -301,14 +301,14 @@ class CouplingOptions:
     tolerance: float = 1e-5               # Eq. 12 e
     max_iterations: int = 30
     relaxation: float = 1.0               # 1 = none
-    acceleration: str = "none"            # "none": the paper's fixed-point loop; "anderson" (core.coupling)
+    acceleration: str = "auto"            # "none": the paper's fixed-point loop; "anderson"; "auto": plain, Anderson once it contracts slowly (core.coupling)
     anderson_depth: int = 2               # previous feedbacks the Anderson step combines
 
     def __post_init__(self):
         check_range("coupling.tolerance", self.tolerance, 1e-12, 1e-1)
         check_int("coupling.max_iterations", self.max_iterations, 1, 1000)
         check_range("coupling.relaxation", self.relaxation, 0.0, 1.0, lo_open=True)
-        check_choice("coupling.acceleration", self.acceleration, ("none", "anderson"))
+        check_choice("coupling.acceleration", self.acceleration, ("auto", "none", "anderson"))
         check_int("coupling.anderson_depth", self.anderson_depth, 1, 10)
 
 

@@ -64,12 +64,19 @@ def relax(new: PairLubrication, old: PairLubrication | None, relaxation: float) 
 ANDERSON_MAX_COEFFICIENT = 50.0  # a larger mixing coefficient means nearly dependent differences: restart
 ANDERSON_CM_FLOOR = 1e-3         # ... and so does a mixed cm below -1e-3 of the first cm peak
 ANDERSON_MAX_GROWTH = 10.0       # ... and so does a residual 10x the smallest of the history
+AUTO_SLOW_CONTRACTION = 0.3      # "auto": Anderson once a feedback cuts the residual by less than 1 / 0.3
 
 
 class LubricationMixer:
     """The lubrication fed to the next dynamics solve, from the EHL output G(x) for the input x.
 
     acceleration "none": x_next = w G(x) + (1 - w) x (relaxation w, 1 = the paper's plain loop).
+    "auto" (the default): that plain loop while each feedback cuts the Eq. 12 residual at least
+    1 / AUTO_SLOW_CONTRACTION times, Anderson (below) from the first feedback that does not, on the
+    feedbacks recorded so far. Measured, reduced grid, 600 Hz Rq 0.66 um: the plain loop contracts by
+    only 0.5-0.75 a feedback there (4.2e-2 4.5e-3 2.2e-3 1.2e-3 ... 1.3e-5 after 16, not converged),
+    Anderson converged in 8 (1.1e-6), on the same point (Fbx rms 608.4 / 608.5 N, DTE rms equal to 5
+    digits); points the plain loop converges fast keep its path exactly.
     "anderson": Anderson acceleration (Walker & Ni 2011, type II) of the fixed point x = G(x) over the
     last `depth` feedbacks, on (cm, Fs, Fr) each scaled by its first peak: x_next = G(x_k) - dG gamma,
     gamma minimising |f_k - dF gamma| (f = G(x) - x). It converges fixed points the plain loop cannot
@@ -80,27 +87,48 @@ class LubricationMixer:
     ANDERSON_MAX_GROWTH times the history's smallest or the mixed cm would be clearly negative
     somewhere (below -ANDERSON_CM_FLOOR of its peak; the EHL's cm >= 0). The first feedback is not mixed."""
 
-    def __init__(self, acceleration: str = "none", relaxation: float = 1.0, depth: int = 2):
+    def __init__(self, acceleration: str = "auto", relaxation: float = 1.0, depth: int = 2):
         self.acceleration, self.relaxation, self.depth = acceleration, relaxation, depth
         self.history: list[tuple[np.ndarray, np.ndarray]] = []
         self.scale = None
         self.restarts = 0
+        self.anderson_from: int | None = None   # "auto": the feedback from which Anderson is on
+        self.first_mixed: int | None = None     # the first feedback whose output was fed back mixed
+        self.feedbacks = 0
 
     @staticmethod
     def _vec(lub: PairLubrication) -> np.ndarray:
         return np.concatenate([lub.mesh_damping_ns_per_m, lub.sliding_friction_n, lub.rolling_friction_n])
 
-    def mix(self, new: PairLubrication, old: PairLubrication | None) -> PairLubrication:
+    def mix(self, new: PairLubrication, old: PairLubrication | None, residuals=()) -> PairLubrication:
+        """x_next from G(x) = new and x = old; residuals: the Eq. 12 residuals of the feedbacks so far
+        (before this one's; "auto" decides by them)."""
+        self.feedbacks += 1
         if self.acceleration == "none":
             return relax(new, old, self.relaxation)
         if old is None:
             return new    # the first feedback (from Fs = Fr = cm = 0, far from the rest) is not mixed
+        if self.acceleration == "auto" and self.anderson_from is None:
+            if len(residuals) >= 2 and residuals[-1] > AUTO_SLOW_CONTRACTION * residuals[-2]:
+                self.anderson_from = self.feedbacks
+            else:
+                self._record(new, old)         # kept for the Anderson step should the loop slow down
+                return relax(new, old, self.relaxation)
+        return self._anderson(new, old)
+
+    def _record(self, new: PairLubrication, old: PairLubrication) -> None:
+        """One (x, G(x)) pair into the history, each of cm, Fs, Fr scaled by its first peak."""
         g, x = self._vec(new), self._vec(old)
         n = new.engagement_position.shape[0]
         if self.scale is None or self.scale.shape != g.shape:
             self.history, self.scale = [], np.repeat([max(np.abs(g[i * n:(i + 1) * n]).max(), 1e-12)
                                                       for i in range(3)], n)
         self.history.append((x / self.scale, g / self.scale))
+        del self.history[:-(self.depth + 1)]
+
+    def _anderson(self, new: PairLubrication, old: PairLubrication) -> PairLubrication:
+        self._record(new, old)
+        n = new.engagement_position.shape[0]
         h = self.history[-(self.depth + 1):]
         if len(h) < 2:
             return new
@@ -120,6 +148,8 @@ class LubricationMixer:
             self.history = self.history[-1:]
             self.restarts += 1
             return new
+        if self.first_mixed is None:
+            self.first_mixed = self.feedbacks
         return PairLubrication(new.engagement_position, v[:n], v[n:2 * n], v[2 * n:])
 
 
@@ -152,6 +182,7 @@ class CoupledResult:
     elapsed_s: float = 0.0              # wall time of the solve (this process)
     cpu_s: float = 0.0                  # CPU time of the solve (this process)
     engagement_log: tuple = ()          # per feedback: EHL seconds, steps, Newton iterations a step, warm steps
+    anderson_from: int | None = None    # the first feedback whose output was Anderson-mixed (None: plain loop)
 
     @property
     def residual(self) -> float:
@@ -172,6 +203,8 @@ class CoupledResult:
             "mesh_frequency_hz": op.mesh_frequency_hz, "torque_nm": op.torque_nm,
             "temperature_c": op.temperature_c, "rq_m": self.config.roughness.rq_m,
             "elapsed_s": float(self.elapsed_s), "cpu_s": float(self.cpu_s),
+            "acceleration": self.config.coupling.acceleration,
+            "anderson_from_feedback": None if self.anderson_from is None else int(self.anderson_from),
         })
         return d
 
@@ -227,7 +260,7 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
                     "grid_points": int(eng.grid_points), "newton_per_step": float(eng.newton_iterations.mean()),
                     "warm_steps": int(eng.warm_steps), "split_steps": int(np.count_nonzero(eng.step_splits)),
                     "notes": list(eng.notes)})
-        lub = mixer.mix(lub_new, lub)
+        lub = mixer.mix(lub_new, lub, history)
         dyn_new, kin = dynamics_step(cfg, lub, previous=dyn)
         r = mesh_force_residual(dyn_new.mesh_force_n, dyn.mesh_force_n)
         history.append(r)
@@ -244,5 +277,5 @@ def solve_coupled(cfg: Config, progress=None, initial_state=None, ehl_progress=N
     return CoupledResult(converged, len(history), tuple(history), opts.tolerance, dyn, kin, eng, lub,
                          pair_histories(dyn, lub, eng), cfg, elapsed_s=time.perf_counter() - t_start,
                          cpu_s=time.process_time() - cpu_start,
-                         engagement_log=tuple(log))
+                         engagement_log=tuple(log), anderson_from=mixer.first_mixed)
 

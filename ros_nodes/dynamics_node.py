@@ -263,7 +263,7 @@ class DynamicsNode(Node):
                     s = nparray(rep.engagement_position)
                     lub_new = PairLubrication(s, nparray(rep.mesh_damping_ns_per_m), nparray(rep.sliding_friction_n),
                                               nparray(rep.rolling_friction_n))
-                    lub = mixer.mix(lub_new, lub)
+                    lub = mixer.mix(lub_new, lub, history)
                     eng = SimpleNamespace(engagement_position=nparray(rep.ehl_engagement_position),
                                           f1_n=nparray(rep.f1_n), f2_n=nparray(rep.f2_n),
                                           h_min_m=nparray(rep.diagnostics.h_min_m),
@@ -285,7 +285,8 @@ class DynamicsNode(Node):
                 if not converged and not error:
                     error = f"not converged after {len(history)} iterations (residual {history[-1]:.3e})"
                 result = C.CoupledResult(converged, len(history), tuple(history), cfg.coupling.tolerance, dyn, kin,
-                                         eng, lub, C.pair_histories(dyn, lub, eng), cfg)
+                                         eng, lub, C.pair_histories(dyn, lub, eng), cfg,
+                                         anderson_from=mixer.first_mixed)
         except (ExchangeError, InputError) as exc:
             self.diag.report("error", f"run failed: {exc}", run_id=self.run_id)
             self.exit_code = 1

@@ -152,7 +152,7 @@ def test_cli_bad_toml_file_one_line(tmp_path):
 
 
 def test_coupling_acceleration_choices_named():
-    for bad, field, allowed in (({"acceleration": "broyden"}, "coupling.acceleration", "'none', 'anderson'"),
+    for bad, field, allowed in (({"acceleration": "broyden"}, "coupling.acceleration", "'auto', 'none', 'anderson'"),
                                 ({"anderson_depth": 0}, "coupling.anderson_depth", "[1, 10]")):
         with pytest.raises(InputError) as e:
             config_from_dict({"coupling": bad})

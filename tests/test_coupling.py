@@ -320,6 +320,56 @@ def test_anderson_never_feeds_a_negative_mesh_damping():
     assert mixer.restarts == 0
 
 
+def _auto_run(radius, feedbacks=12):
+    """The mixers on x = G(x) = xs + radius * (x - xs) in a 2-D subspace, with the loop's residual
+    (relative change of the fed-back vector, standing in for Eq. 12's mesh force)."""
+    from tribodyn.core.coupling import LubricationMixer
+    from tribodyn.core.exchange import PairLubrication
+    n = 40
+    s = np.linspace(0.0, 1.7, n)
+    rng = np.random.default_rng(5)
+    xs = np.concatenate([50 + 10 * rng.random(n), 5 * rng.random(n) - 2.5, rng.random(n)])
+    u, _ = np.linalg.qr(rng.standard_normal((3 * n, 2)))
+    M2 = radius * np.array([[0.8, 0.6], [-0.6, 0.8]])        # a rotation scaled: spectral radius = radius
+    out = {}
+    for acc in ("none", "auto"):
+        mixer, x, errs, res = LubricationMixer(acc, 1.0, 2), None, [], []
+        for _ in range(feedbacks):
+            xv = np.zeros(3 * n) if x is None else LubricationMixer._vec(x)
+            g = xs + u @ (M2 @ (u.T @ (xv - xs)))
+            x = mixer.mix(PairLubrication(s, g[:n], g[n:2 * n], g[2 * n:]), x, res)
+            new = LubricationMixer._vec(x)
+            res.append(np.abs(new - xv).sum() / np.abs(new).sum())
+            errs.append(np.abs(new - xs).max())
+        out[acc] = (np.array(errs), mixer)
+    return out
+
+
+def test_auto_acceleration_keeps_the_plain_loop_where_it_contracts_fast():
+    # spectral radius 0.1: every feedback cuts the residual ~10x (> 1 / AUTO_SLOW_CONTRACTION), so
+    # "auto" feeds back exactly the plain loop's iterates and never mixes
+    out = _auto_run(0.1, 8)
+    np.testing.assert_array_equal(out["auto"][0], out["none"][0])
+    assert out["auto"][1].anderson_from is None and out["auto"][1].first_mixed is None
+
+
+def test_auto_acceleration_switches_to_anderson_where_the_loop_contracts_slowly():
+    # spectral radius 0.9 (as the plain loop near the 500-900 Hz resonances at Rq 0.66 um, 0.5-0.75
+    # measured): the plain loop is still at ~0.9^12 of its first error after 12 feedbacks; "auto"
+    # switches after the first feedback with a ratio above 0.3 and Anderson(2) is exact on a linear
+    # map in a 2-D subspace once two differences span it
+    from tribodyn.core.coupling import AUTO_SLOW_CONTRACTION
+    assert AUTO_SLOW_CONTRACTION < 0.9
+    out = _auto_run(0.9, 12)
+    plain, (auto, mixer) = out["none"][0], out["auto"]
+    assert plain[-1] > 0.1 * plain[0]
+    # the first residual (from x = 0, as the loop's from Fs = Fr = cm = 0) is large, so the first
+    # ratio above 0.3 is r3 / r2, known when the fourth feedback is mixed
+    assert mixer.anderson_from == 4
+    np.testing.assert_array_equal(auto[:3], plain[:3])   # the same loop until then
+    assert auto[-1] < 1e-9 * plain[0] and mixer.restarts == 0
+
+
 def _assert_one_discrete_map(r, key, max_feedbacks):
     log = r.engagement_log
     assert len({e["steps"] for e in log}) == 1 and len({e["grid_points"] for e in log}) == 1, key

@@ -51,13 +51,14 @@ PLANS = {
     # cells against the 1 um the roughness needs (issue 4). Since a feedback keeps the previous one's
     # EHL grid and time steps (session 8) the paper's plain loop converges in 2-6 feedbacks on that grid
     # (8-190 s a point; before, Rq 0.66 at 1400-1700 and 2600-3200 Hz stalled at 1e-4 .. 2e-3 even with
-    # Anderson acceleration). Below 1100 Hz the loop contracts slowly (Rq 0.66: 800 Hz 8 feedbacks,
-    # 284 s; 500 Hz 9, 358 s).
+    # Anderson acceleration). Below 1100 Hz the plain loop contracts slowly (Rq 0.66: 800 Hz 8 feedbacks,
+    # 284 s; 500 Hz 9, 358 s; 600 Hz 0.5-0.75 a feedback, not converged in 16): the default
+    # coupling.acceleration "auto" switches to Anderson there (600 Hz: 8 feedbacks, session 11).
     "rough": Plan(300.0, {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
                           "coupling.max_iterations": 12},
                   "reduced grid, 300 Hz steps: smooth, Rq 0.3 and 0.66 um 500-3500 Hz, 30 and 60 C "
                   "(Rq 0.3) at 1400, 1700, 2000 Hz; 128 EHL nodes (dx <= 8 um), 64 positions a cycle, "
-                  "the paper's plain Eq. 12 loop, at most 12 feedbacks",
+                  "the Eq. 12 loop (plain; Anderson once a feedback cuts the residual less than 3x), at most 12 feedbacks",
                   (0.0, 0.3, 0.66), True, rough_from_hz=500.0, temperature_hz=(1400.0, 1700.0, 2000.0),
                   rough_history_hz=(3000.0,)),
 }
