@@ -54,6 +54,9 @@ def solved():
 # EAGER + SLOW_POINT): the same residuals and fbx to the digits above, 237 s wall; seconds in the pool
 # 1700 Hz Rq 0.66 202, 1700 Hz Rq 0.3 73, 3000 Hz Rq 0.66 45, 1450 Hz Rq 0.3 42, 2150 Hz Rq 0.3 41,
 # 60 C 35, 3000 Hz Rq 0.3 18, 30 C 9 (this host ran session 8's code 1.5-2x slower than in session 8).
+# Session 11: coupling.acceleration "auto" (the default) is the plain loop on every point above but
+# 1700 Hz Rq 0.66, where the fourth feedback cut the residual only 1.6x and Anderson took over (the
+# slow tier's tests pass, Fbx rms 1892.6 N in docs/report-rough).
 # Until session 7 the loop stalled at 1e-4 .. 3e-3 at 1450 Hz (Rq 0.3) and at 1400-1700 and 2600-3200 Hz
 # (Rq 0.66) whether plain or Anderson-accelerated: every feedback chose its own EHL time steps
 # (ceil(T max|u| / dx): 1137 <-> 1138 at 2900 Hz) and domain (amax of the peak load), so the EHL map
