@@ -41,7 +41,8 @@ def _timed_point(cfg, seed):
     t = time.perf_counter()
     r = coupled_point(cfg, seed, keep_failures=True)
     s = r.summary()
-    return time.perf_counter() - t, bool(s["converged"]), int(s["iterations"]), float(s["residual"])
+    return (time.perf_counter() - t, bool(s["converged"]), int(s["iterations"]), float(s["residual"]),
+            s.get("anderson_from_feedback"))
 
 
 def _run(jobs, workers, label):
@@ -61,9 +62,9 @@ def _run(jobs, workers, label):
 def _sweep(jobs, labels, rqs, freqs, workers):
     wall, out = _run(jobs, workers, "Fig. 5 sweep")
     times = np.array([o[0] for o in out])
-    print("   Rq[um]  fm[Hz]   s      feedbacks  residual   converged")
+    print("   Rq[um]  fm[Hz]   s      feedbacks  residual   converged  Anderson from feedback")
     for (rq, f), o in zip(labels, out):
-        print(f"   {rq:5.2f}  {f:6.0f}  {o[0]:7.1f}  {o[2]:5d}     {o[3]:9.2e}  {o[1]}")
+        print(f"   {rq:5.2f}  {f:6.0f}  {o[0]:7.1f}  {o[2]:5d}     {o[3]:9.2e}  {str(o[1]):9s}  {o[4] if o[4] else '-'}")
     for rq in rqs:
         sel = [i for i, lab in enumerate(labels) if lab[0] == rq]
         print(f"   Rq {rq} um: {times[sel].sum():.1f} s of point time, mean {times[sel].mean():.1f} s, "
