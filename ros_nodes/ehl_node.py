@@ -122,6 +122,7 @@ class EhlNode(Node):
         self.wait_reply_n = declare(self, "wait_for_reply_subscribers", 1, "subscribers of engagement_reply to "
                                     "wait for before the first reply (the dynamics node, + the recorder)", 0, 100)
         self.wait_reply_s = declare(self, "wait_timeout_s", 10.0, "longest wait for them [s]", 0.0, 3600.0)
+        self.reply_wait_done = False   # once: a reader that is gone later must not hold up every reply
         self.coupling = coupling_module()
         self.diag = Diagnostics(self)
         self.pub = self.create_publisher(EngagementReply, "engagement_reply", EXCHANGE_QOS)
@@ -146,8 +147,11 @@ class EhlNode(Node):
         return cfg
 
     def _wait_for_reply_subscribers(self, ident):
-        """Bounded wait until engagement_reply has wait_for_reply_subscribers matched readers (the
-        count comes from the DDS layer: no spinning needed)."""
+        """Before the node's first reply: bounded wait until engagement_reply has
+        wait_for_reply_subscribers matched readers (the count comes from the DDS layer: no spinning)."""
+        if self.reply_wait_done:
+            return
+        self.reply_wait_done = True
         t_end = time.monotonic() + self.wait_reply_s
         while self.pub.get_subscription_count() < self.wait_reply_n and time.monotonic() < t_end:
             time.sleep(0.02)
