@@ -66,9 +66,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   within REUSE_GMRES_MAX iterations (measured: N = 1024, Rq 0.66 um, a 40-step window: 190
   factorisations instead of 489, 99 instead of 147 ms a step); "krylov": the banded-preconditioned GMRES above. First guess of a time step:
   the previous state carried with the mean surface travel, its interpenetrating gaps closed
-  (_close_gaps), and once two steps are solved extrapolated linearly in that moving frame (tried for
-  EXTRAPOLATE_MAX_NEWTON iterations, skipped for 1, 2, 4, ... steps after each failure in a row);
-  in the Eq. 12 loop first the previous feedback's solution of the same step (warm_start). Why the formulation: with the
+  (_close_gaps); in the Eq. 12 loop first the previous feedback's solution of the same step
+  (warm_start). Why the formulation: with the
   active set the discrete rough problem had several solutions (nodes held at p = 0 between
   interpenetrating surfaces, films down to -0.75 um), so the rough EHL map jumped and the Eq. 12
   loop stalled; with this formulation a 1e-9..1e-6 load change moves the outputs in proportion and
@@ -156,9 +155,6 @@ OPEN_WIDTH = 1.0
 FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
-FB_EXTRAPOLATE = True            # Fischer-Burmeister: the moved guess extrapolated from two solved steps (solve_fb; measured: quadratic from three took more iterations)
-EXTRAPOLATE_MAX_NEWTON = 8       # ... Newton iterations allowed from it before the moved guess (measured, N = 1024, 40-step windows, all iterations: near the SAP 903 without, 951 at 8, 1022 at 15; at the pitch point 609, 363, 348)
-EXTRAPOLATE_BACKOFF_MAX = 6      # ... after a failure it is skipped for 1, 2, 4, ... 2**6 steps (reduced grid: fails at most steps)
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
 DISCRETIZATION_MARGIN = 0.1      # a later Eq. 12 feedback keeps the grid and time steps while amax and max|u| stay within 10 %
@@ -602,9 +598,6 @@ class _Solver:
         self.n_fallback = 0
         self.p_scale, self.h_scale = p_scale, h_scale
         self.lu = None
-        self.extrapolate_skip = 0        # time steps until the next extrapolated guess (solve_fb)
-        self.extrapolate_backoff = 0     # ... log2 of the skip after the next failure
-        self.n_extrapolate_fail = 0      # extrapolated guesses from which Newton did not converge in EXTRAPOLATE_MAX_NEWTON
         self.n_predict_retry = 0 # Fischer-Burmeister steps solved from the plain start after the predicted one failed
         self.row_scale = None
         self.fixed = None
@@ -898,7 +891,7 @@ class _Solver:
         return mv
 
     def solve_fb(self, p, h0, st: _Step, where: str, max_iter: int | None = None, krylov: bool | None = None,
-                 theta=None, travel_nodes: float = 0.0, guess=None, older=None):
+                 theta=None, travel_nodes: float = 0.0, guess=None):
         """Newton for one step with mass-conserving (JFO) cavitation and asperity contact as one
         complementarity (complementarity "fischer_burmeister"). Unknowns: p, the fill fraction theta
         of every node and h0. Rows: Reynolds with the mass rho theta h; for every node
@@ -931,36 +924,11 @@ class _Solver:
             # SAP, same solution), its gaps closed. If Newton fails from it, the previous state itself
             # (measured: one step of a 1450 Hz engagement failed every split from the predicted start
             # and converged unsplit from the plain one, on the same solution as its neighbours' runs)
-            # With `older`, the state of the step before (p, theta, h0), the guess is extrapolated
-            # linearly in the frame moving with the surfaces: T(2 s_k-1 - T(s_k-2)), T the transport
-            # (measured, N = 1024, Rq 0.66 um, 48-step window at the pitch point: 11.6 -> 7.9 Newton
-            # iterations a step, 6.7 with h0 extrapolated too; same solution)
-            if older is not None and FB_EXTRAPOLATE and self.extrapolate_skip <= 0:
-                po, tho, h0o = older
-                pe = np.maximum(_transport(2.0 * p - _transport(po, travel_nodes), travel_nodes), 0.0)
-                te = np.clip(_transport(2.0 * theta - _transport(np.minimum(tho, 1.0), travel_nodes), travel_nodes), 0.0, 1.0)
-                pe[0] = pe[-1] = 0.0
-                te[0] = te[-1] = 1.0
-                he = 2.0 * h0 - h0o
-                pe = self._close_gaps(pe, he, st)
-                try:
-                    out = self._fb_newton(pe, he, te, st, where, min(max_iter, EXTRAPOLATE_MAX_NEWTON), krylov)
-                    self.extrapolate_backoff = 0
-                    return out
-                except ConvergenceError:
-                    # where it fails (coarse grids: the roughness moves a whole feature a step), it is
-                    # tried again only after 1, 2, 4, ... EXTRAPOLATE_BACKOFF_MAX steps
-                    self.n_extrapolate_fail += 1
-                    self.extrapolate_skip = 2**self.extrapolate_backoff
-                    self.extrapolate_backoff = min(self.extrapolate_backoff + 1, EXTRAPOLATE_BACKOFF_MAX)
-            elif older is not None:
-                self.extrapolate_skip -= 1
             pt, tt = _transport(p, travel_nodes), _transport(theta, travel_nodes)
             pt[0] = pt[-1] = 0.0
             tt[0] = tt[-1] = 1.0
-            pt = self._close_gaps(pt, h0, st)
             try:
-                return self._fb_newton(pt, h0, tt, st, where, max_iter, krylov)
+                return self._fb_newton(self._close_gaps(pt, h0, st), h0, tt, st, where, max_iter, krylov)
             except ConvergenceError:
                 self.n_predict_retry += 1
         return self._fb_newton(p, h0, theta, st, where, max_iter, krylov)
@@ -1123,16 +1091,15 @@ class _Solver:
 
     def solve(self, p, h0, st: _Step, where: str, max_iter: int | None = None, freeze_after: int = FREEZE_AFTER,
               cav=None, krylov: bool | None = None, method: str | None = None, theta=None,
-              travel_nodes: float = 0.0, guess=None, older=None):
+              travel_nodes: float = 0.0, guess=None):
         """Newton for one step; krylov chooses the linear solver (None: the solver's own choice),
         method the complementarity (None: the solver's). "fischer_burmeister": solve_fb (cav is not
         used; theta, the fill fractions of the state p belongs to, is the first guess; travel_nodes,
         the rolling travel over the step in nodes, moves that guess with the surfaces; guess, a
-        (p, h0, theta) tried first; older, the (p, theta, h0) of the step before p's, extrapolates the
-        moved guess)."""
+        (p, h0, theta) tried first)."""
         self.warm_used = False
         if (method or self.complementarity) == "fischer_burmeister":
-            return self.solve_fb(p, h0, st, where, max_iter, krylov, theta, travel_nodes, guess, older)
+            return self.solve_fb(p, h0, st, where, max_iter, krylov, theta, travel_nodes, guess)
         krylov = self.krylov_newton if krylov is None else krylov
         grid, lb = self.grid, self.lb
         n, dx = grid.n, grid.dx
@@ -1634,7 +1601,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             idt, mh = 1.0 / dt, m_prev
         return _Step(W[k], REQ[k], U1[k], U2[k], rough_at(X1[k], X2[k]), idt, mh)
 
-    def advance(k, p, h0, m_prev, cav, theta, m_prev2=None, guess=None, older=None):
+    def advance(k, p, h0, m_prev, cav, theta, m_prev2=None, guess=None):
         """From the solved step k - 1 to step k; on failure the step is split (2, 4, ... substeps).
         Squeeze term: BDF2 when the two previous steps exist (m_prev2), backward Euler otherwise;
         BDF2 (3 m^n - 4 m^(n-1) + m^(n-2)) / (2 dt) is written as (m^n - m_hist) * 1.5 / dt."""
@@ -1660,8 +1627,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
                         wh = where if nsub == 1 else where + f" (substep {j}/{nsub})"
                         pp, hh, F, its, res, eload = solver.solve(pp, hh, st, wh, cav=cc, krylov=krylov, theta=tt,
                                                                   travel_nodes=travel / nsub,
-                                                                  guess=guess if nsub == 1 else None,
-                                                                  older=older if nsub == 1 else None)
+                                                                  guess=guess if nsub == 1 else None)
                         mm, cc, tt = F.carry, F.cav, F.theta
                         its_tot += its
                     if nsub > 1 and POLISH_SPLITS:
@@ -1723,13 +1689,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         keep = EngagementStates(np.zeros((nt, grid.n), np.float32), np.ones((nt, grid.n), np.float32),
                                 np.zeros(nt), np.zeros(nt, bool), np.zeros(nt))
     warm_steps = 0
-    older = None
-    started_before = False      # the state before this step is a solved time step (not the start)
     for k in range(nt):
         where = f"time step {k} (t = {t[k]:.6e} s)"
         if not contact_on[k]:
-            p, m_prev, cav, theta, m_prev2, older = None, None, None, None, None, None
-            started_before = False
+            p, m_prev, cav, theta, m_prev2 = None, None, None, None, None
             if k in snap_idx:
                 snap_p.append(np.zeros(grid.n))
                 snap_h.append(np.full(grid.n, np.nan))
@@ -1745,7 +1708,6 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)", MAX_NEWTON_START, MAX_NEWTON_START - 40)
             if profiles is not None:
                 p, h0, F = _ramp_roughness(solver, p, h0, F, W[k], REQ[k], U1[k], U2[k], rough, dt, where)
-            older, started_before = None, False
         else:
             guess = None
             # a step whose load moved more than WARM_LOAD_CHANGE starts as usual (measured, reduced grid,
@@ -1754,11 +1716,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
             if warm_start is not None and warm_start.solved[k] and \
                     abs(W[k] - warm_start.load_n_per_m[k]) <= WARM_LOAD_CHANGE * W[k]:
                 guess = (warm_start.p_pa[k].astype(float), float(warm_start.h0_m[k]), warm_start.theta[k].astype(float))
-            before = (p, theta, h0)
-            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, theta, m_prev2, guess, older)
-            # the extrapolation uses two solved time steps (not the start's ramp)
-            older = before if started_before else None
-            started_before = True
+            p, h0, F, st, its, eload, depth = advance(k, p, h0, m_prev, cav, theta, m_prev2, guess)
             splits[k] = depth
             warm_steps += solver.warm_used
         if keep is not None and F.theta is not None:
@@ -1796,10 +1754,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     if switched:
         notes.append(f"{len(switched)} time steps (first: {switched[0]}) failed with every split of the "
                      f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")
-    failed = [f"{n} {kind}" for n, kind in ((solver.n_warm_fail, "warm-start"), (solver.n_extrapolate_fail, "extrapolated"),
-                                           (solver.n_predict_retry, "transported")) if n]
-    if failed:
-        notes.append("first guesses that failed (the step solved from the next start): " + ", ".join(failed))
+    if solver.n_warm_fail or solver.n_predict_retry:
+        notes.append(f"first guesses that failed (the step solved from the next start): {solver.n_warm_fail} "
+                     f"warm-start, {solver.n_predict_retry} transported")
     s = kin.engagement_position[0] + (t - t[0]) * kin.mesh_frequency_hz
     return EngagementResult(
         time_s=t, engagement_position=s, sliding_friction_n=out["fs"], rolling_friction_n=out["fr"],

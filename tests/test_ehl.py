@@ -501,10 +501,10 @@ def step20_state(monkeypatch):
     seen = {}
     orig = ehl._Solver.solve_fb
 
-    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None, travel_nodes=0.0, guess=None, older=None):
+    def spy(self, p, h0, st, where, max_iter=None, krylov=None, theta=None, travel_nodes=0.0, guess=None):
         if where.startswith("time step 20 ") and "n" not in seen:
             seen.update(solver=self, p=p.copy(), h0=h0, theta=theta.copy(), st=st, n=p.shape[0], travel=travel_nodes)
-        return orig(self, p, h0, st, where, max_iter, krylov, theta, travel_nodes, guess, older)
+        return orig(self, p, h0, st, where, max_iter, krylov, theta, travel_nodes, guess)
     monkeypatch.setattr(ehl._Solver, "solve_fb", spy)
     fb_window()
     monkeypatch.undo()
@@ -622,55 +622,6 @@ def test_transported_and_closed_start_saves_newton_iterations_over_a_window(monk
     monkeypatch.setattr(ehl, "_transport", lambda a, nodes: a.copy())
     closed_only = fb_window().newton_iterations.sum()
     assert full < 0.8 * plain and full < 0.8 * closed_only
-
-
-def pitch_window(steps=16):
-    """A rough window at the pitch point at the default resolution (dx <= 1 um: N ~ 750), Rq 0.66 um."""
-    s_pitch = (0.5 * 51.303e-3 - 17.88e-3) / (33.42e-3 - 17.88e-3) * 1.7547
-    ds = steps * 1.0e-6 / 7.9 * 3000.0      # `steps` rule time steps (dx ~ 1 um, max|u| ~ 7.9 m/s here)
-    kin = ehl.example_kinematics(3000.0, window=(s_pitch - ds / 2, s_pitch + ds / 2), points=11)
-    return ehl.solve_engagement(kin, LUB90, Roughness.from_rq(0.66e-6), GEAR, EHLOptions(grid_points=64, max_dx_m=1e-6))
-
-
-def test_extrapolated_start_keeps_the_solution_and_saves_newton_iterations_at_the_pitch_point(monkeypatch):
-    # near the pitch point the surfaces roll together and a step's change is nearly the last one's,
-    # carried along: the start extrapolated from two solved steps converges sooner (measured:
-    # N = 746, 21 steps: 296 -> 119 Newton iterations after the first three; N = 1024, 48 steps:
-    # 11.6 -> 6.7 a step)
-    on = pitch_window()
-    monkeypatch.setattr(ehl, "FB_EXTRAPOLATE", False)
-    off = pitch_window()
-    assert on.grid_points == off.grid_points and on.dx_m <= 1e-6
-    # only the first guess differs: the same roots (Newton tolerance 1e-7 p_H; asserted 1e-6 of the peaks)
-    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "p_max_pa"):
-        a, b = getattr(on, name), getattr(off, name)
-        assert np.max(np.abs(a - b)) <= 1e-6 * np.max(np.abs(b)), name
-    # the solved steps after the first two (the extrapolation needs two) take fewer Newton iterations
-    assert on.newton_iterations[3:].sum() < 0.6 * off.newton_iterations[3:].sum()
-
-
-def test_extrapolation_that_keeps_failing_is_tried_ever_less_often(monkeypatch):
-    # on a coarse grid (the roughness moves a whole feature a step) the extrapolated start fails at
-    # most steps; each failure costs up to EXTRAPOLATE_MAX_NEWTON iterations, so after the k-th
-    # failure in a row it waits 2**k steps (up to 2**EXTRAPOLATE_BACKOFF_MAX)
-    tried = []
-    orig = ehl._Solver._fb_newton
-
-    def fails_when_extrapolated(self, p, h0, theta, st, where, max_iter, krylov):
-        if max_iter == ehl.EXTRAPOLATE_MAX_NEWTON:
-            tried.append(where)
-            raise ehl.ConvergenceError(where, 1.0, "forced")
-        return orig(self, p, h0, theta, st, where, max_iter, krylov)
-    monkeypatch.setattr(ehl._Solver, "_fb_newton", fails_when_extrapolated)
-    monkeypatch.setattr(ehl, "EXTRAPOLATE_BACKOFF_MAX", 2)
-    r = fb_window()
-    steps = np.array([int(w.split()[2]) for w in tried])
-    # first tried at step 3 (the start is step 0, and step 1's state is the first solved one), then
-    # after 1, 2, 4, 4, ... skipped steps (the cap set to 2**2 here)
-    assert steps[0] == 3 and steps.size >= 6
-    gaps = np.diff(steps)
-    np.testing.assert_array_equal(gaps, np.minimum(2 ** np.arange(gaps.size), 4) + 1)
-    assert f"{steps.size} extrapolated" in " ".join(r.notes)
 
 
 def test_transport_carries_a_profile_downstream_and_keeps_its_mass():
