@@ -155,6 +155,7 @@ OPEN_WIDTH = 1.0
 FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
+FB_SINGLE_LU = True              # Fischer-Burmeister, "reuse": factorisations in single precision, GMRES on the exact system (_fb_dense)
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
 DISCRETIZATION_MARGIN = 0.1      # a later Eq. 12 feedback keeps the grid and time steps while amax and max|u| stay within 10 %
@@ -552,13 +553,17 @@ class _FBFactor:
     rs: np.ndarray
 
     def solve(self, r):
-        """x with J x = r (J the scaled system factorised)."""
+        """x with J x = r (J the scaled system factorised; in single precision when the LU is)."""
         b = np.array(r, dtype=float)
         if self.S.size:
             kern.eliminate_runs(_NO_COLUMNS, b, self.S, self.sdiag, self.ssub)
-        x, _ = lapack.dgetrs(*self.lu, b[self.rows])
+        lu, piv = self.lu
+        if lu.dtype == np.float32:
+            x, _ = lapack.sgetrs(lu, piv, b[self.rows].astype(np.float32))
+        else:
+            x, _ = lapack.dgetrs(lu, piv, b[self.rows])
         if not self.S.size:
-            return x
+            return x.astype(float)
         d = np.empty_like(b)
         d[self.keep] = x[:self.keep.size]
         d[self.n:] = x[self.keep.size:]
@@ -598,6 +603,7 @@ class _Solver:
         self.n_fallback = 0
         self.p_scale, self.h_scale = p_scale, h_scale
         self.lu = None
+        self.n_single_fail = 0           # single-precision factorisations whose GMRES did not converge (_fb_dense)
         self.n_predict_retry = 0 # Fischer-Burmeister steps solved from the plain start after the predicted one failed
         self.row_scale = None
         self.fixed = None
@@ -842,6 +848,26 @@ class _Solver:
         # rows of S: L t_S + J[S] x = b[S], L lower bidiagonal (sub-diagonal inside a run only)
         kern.eliminate_runs(J, np.zeros(m), S, sdiag, ssub)
         rows = np.concatenate([keep, np.arange(n, m)])
+        if self.lu_reuse and FB_SINGLE_LU:
+            # single precision (LU and the eliminated rows): half the factorisation's time and half the
+            # memory traffic of each solve, which is bandwidth-bound; the step is then solved by GMRES on
+            # the exact system with this factorisation as the preconditioner (as a reused one is)
+            lu, piv, info = lapack.sgetrf(J[rows].astype(np.float32), overwrite_a=True)
+            if info == 0 and np.isfinite(lu).all():
+                f = _FBFactor(n, G, S, keep, rows, sdiag, ssub, J[S].astype(np.float32), (lu, piv), rs)
+                self.fb_factor = f
+                op = self._fb_operator(ap, ah, tsub, tdiag, a1, b1, G, da, db, st)
+                rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
+                d, its, ok = _gmres(lambda v: op(v) * rs, f.solve, rhs * rs, rtol, REUSE_GMRES_MAX, 1)
+                self.n_gmres += its
+                self.n_fft += its
+                if ok:
+                    return d, rs
+                self.n_single_fail += 1
+                J = np.empty((m, mr))            # refactorise in double precision
+                rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx / st.w, ps, hs,
+                                      hc, J, sdiag, ssub)
+                kern.eliminate_runs(J, np.zeros(m), S, sdiag, ssub)
         lu, piv, _ = lapack.dgetrf(J[rows], overwrite_a=True)   # LAPACK directly: scipy's wrappers cost ~1/3 of a small LU
         f = _FBFactor(n, G, S, keep, rows, sdiag, ssub, J[S], (lu, piv), rs)
         if self.lu_reuse:

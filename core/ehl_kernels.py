@@ -153,15 +153,28 @@ def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w,
     for j in range(n):
         if col_of[j] >= 0:
             keep[col_of[j]] = j
+    bk = np.empty(nd)
+    for c in range(nd):
+        bk[c] = p_scale * b1[keep[c]]
+    # rows i - 1, i, i + 1 of K[:, keep], each gathered once (rolling buffers), then combined
+    # contiguously: A_h K is tridiagonal in rows of K
+    rows = np.empty((3, nd))
+    for c in range(nd):
+        rows[0, c] = kern[keep[c]]                                  # row 0
+        rows[1, c] = kern[abs(1 - keep[c])] if n > 1 else 0.0       # row 1
+        rows[2, c] = 0.0                                            # row -1 (a0 = 0 there)
     for i in range(n):
         a0 = ah[0, i] if i > 0 else 0.0
         a1_ = ah[1, i]
         a2 = ah[2, i] if i < n - 1 else 0.0
-        im, ip = max(i - 1, 0), min(i + 1, n - 1)
+        lo, mid, hi = (i + 2) % 3, i % 3, (i + 1) % 3      # buffers of rows i - 1, i, i + 1
+        if i > 0:
+            # the buffer of row i - 2 becomes row i + 1
+            nxt = min(i + 1, n - 1)
+            for c in range(nd):
+                rows[hi, c] = kern[abs(nxt - keep[c])]
         for c in range(nd):
-            j = keep[c]
-            v = a0 * kern[abs(im - j)] + a1_ * kern[abs(i - j)] + a2 * kern[abs(ip - j)]
-            out[i, c] = p_scale * v * b1[j]
+            out[i, c] = (a0 * rows[lo, c] + a1_ * rows[mid, c] + a2 * rows[hi, c]) * bk[c]
         for o in range(3):
             j = i - 1 + o
             if 0 <= j < n and col_of[j] >= 0:

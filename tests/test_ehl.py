@@ -671,7 +671,8 @@ def test_a_reused_factorisation_that_fails_is_replaced_by_a_fresh_one(monkeypatc
     np.testing.assert_allclose(failing.mesh_damping_ns_per_m, dense.mesh_damping_ns_per_m, rtol=1e-12, atol=0)
 
 
-def test_factorisation_solve_inverts_the_newton_matrix(monkeypatch):
+@pytest.mark.parametrize("single", [False, True])
+def test_factorisation_solve_inverts_the_newton_matrix(monkeypatch, single):
     # _FBFactor.solve (the eliminated cavitated runs, then the LU) applied to J x gives x back, for
     # the system of a rough step with many eliminated nodes
     kin, opts, rough = _reuse_case()
@@ -685,12 +686,24 @@ def test_factorisation_solve_inverts_the_newton_matrix(monkeypatch):
         return out
 
     monkeypatch.setattr(ehl._Solver, "_fb_dense", spy)
-    ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
+    monkeypatch.setattr(ehl, "FB_SINGLE_LU", single)
+    res = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
     monkeypatch.undo()
     f, op = seen["f"], seen["op"]
+    assert (f.lu[0].dtype == np.float32) == single
     x = np.random.default_rng(1).standard_normal(f.n + f.G.size + 1)
     y = f.solve(op(x) * f.rs)
-    assert np.max(np.abs(y - x)) <= 1e-8 * np.max(np.abs(x))
+    # double: exact to round-off; single (a preconditioner of GMRES on the exact system): measured
+    # 3.3e-5 of max|x|, asserted 1e-3 (GMRES then needs a few iterations where the double LU needs none)
+    assert np.max(np.abs(y - x)) <= (1e-3 if single else 1e-8) * np.max(np.abs(x))
+    if single:
+        # the Newton steps are those of the exact system: the same engagement as with double LUs
+        # (measured 1e-11 of the peaks; asserted 1e-8, the GMRES tolerance goes down to 1e-7 of a step)
+        monkeypatch.setattr(ehl, "FB_SINGLE_LU", False)
+        ref = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
+        for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "h_min_m"):
+            a, b = getattr(res, name), getattr(ref, name)
+            assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b)), name
 
 
 def test_contact_nodes_carry_the_load_in_the_dry_limit():
