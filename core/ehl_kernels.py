@@ -143,9 +143,6 @@ def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w,
     mr = out.shape[1]
     nd = mr - k - 1
     rs = np.empty(m)
-    for i in range(m):
-        for j in range(mr):
-            out[i, j] = 0.0
     for i in range(n):
         sdiag[i] = 0.0
         ssub[i] = 0.0
@@ -157,7 +154,8 @@ def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w,
     for c in range(nd):
         bk[c] = p_scale * b1[keep[c]]
     # rows i - 1, i, i + 1 of K[:, keep], each gathered once (rolling buffers), then combined
-    # contiguously: A_h K is tridiagonal in rows of K
+    # contiguously: A_h K is tridiagonal in rows of K. Each Reynolds row is completed, scaled by its
+    # largest magnitude and written in one pass (the matrix is a few MB: passes over it cost)
     rows = np.empty((3, nd))
     for c in range(nd):
         rows[0, c] = kern[keep[c]]                                  # row 0
@@ -175,6 +173,8 @@ def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w,
                 rows[hi, c] = kern[abs(nxt - keep[c])]
         for c in range(nd):
             out[i, c] = (a0 * rows[lo, c] + a1_ * rows[mid, c] + a2 * rows[hi, c]) * bk[c]
+        for c in range(nd, mr):
+            out[i, c] = 0.0
         for o in range(3):
             j = i - 1 + o
             if 0 <= j < n and col_of[j] >= 0:
@@ -189,38 +189,51 @@ def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w,
             else:
                 ssub[i - 1] = tsub[i] * a1[i - 1]
         out[i, mr - 1] = (ah[0, i] + ah[1, i] + ah[2, i]) * h_scale
+        # the theta columns of the gap-branch nodes G (sorted): rows g and g + 1
+        for r in range(k):
+            g = G[r]
+            if g == i:
+                out[i, nd + r] = tdiag[g]
+            elif g + 1 == i:
+                out[i, nd + r] = tsub[i]
+        big = abs(sdiag[i])
+        if i > 0:
+            big = max(big, abs(ssub[i - 1]))
+        for c in range(mr):
+            a = abs(out[i, c])
+            if a > big:
+                big = a
+        sc = 1.0 / big if big > 0 else 1.0
+        rs[i] = sc
+        for c in range(mr):
+            out[i, c] *= sc
+        sdiag[i] *= sc
+        if i > 0:
+            ssub[i - 1] *= sc
+    for i in range(n, m):
+        for c in range(mr):
+            out[i, c] = 0.0
     for r in range(k):
         g = G[r]
-        out[g, nd + r] = tdiag[g]
-        if g + 1 < n:
-            out[g + 1, nd + r] = tsub[g + 1]
-        c = da[g] / gap_scale * p_scale
+        c0 = da[g] / gap_scale * p_scale
         for j in range(n):
             if col_of[j] >= 0:
-                out[n + r, col_of[j]] = c * kern[abs(g - j)] * b1[j]
+                out[n + r, col_of[j]] = c0 * kern[abs(g - j)] * b1[j]
         out[n + r, nd + r] = -db[g]
         out[n + r, mr - 1] = da[g] * h_scale / gap_scale
     for j in range(n):
         if col_of[j] >= 0:
             out[m - 1, col_of[j]] = dx_over_w * p_scale * b1[j]
-    for i in range(m):
+    for i in range(n, m):
         big = 0.0
-        for j in range(mr):
-            a = abs(out[i, j])
+        for c in range(mr):
+            a = abs(out[i, c])
             if a > big:
                 big = a
-        if i < n:
-            big = max(big, abs(sdiag[i]))
-            if i > 0:
-                big = max(big, abs(ssub[i - 1]))
-        s = 1.0 / big if big > 0 else 1.0
-        rs[i] = s
-        for j in range(mr):
-            out[i, j] *= s
-        if i < n:
-            sdiag[i] *= s
-            if i > 0:
-                ssub[i - 1] *= s
+        sc = 1.0 / big if big > 0 else 1.0
+        rs[i] = sc
+        for c in range(mr):
+            out[i, c] *= sc
     return rs
 
 
