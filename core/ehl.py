@@ -64,7 +64,10 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   factorisation is kept and preconditions GMRES (matrix-free, deflection by FFT) in the following
   Newton iterations and time steps while the gap-branch nodes stay the same and GMRES converges
   within REUSE_GMRES_MAX iterations (measured: N = 1024, Rq 0.66 um, a 40-step window: 190
-  factorisations instead of 489, 99 instead of 147 ms a step); "krylov": the banded-preconditioned GMRES above. First guess of a time step:
+  factorisations instead of 489, 99 instead of 147 ms a step). There the factorisation is made in
+  single precision (FB_SINGLE_LU) and even its own Newton step is solved by that GMRES on the exact
+  system: the solves with it are memory-bound, and half the bytes made 60-step windows 11-22 %
+  faster at N = 1024, the same solutions to 1e-11; "krylov": the banded-preconditioned GMRES above. First guess of a time step:
   the previous state carried with the mean surface travel, its interpenetrating gaps closed
   (_close_gaps); in the Eq. 12 loop first the previous feedback's solution of the same step
   (warm_start). Why the formulation: with the
