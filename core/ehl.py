@@ -66,7 +66,7 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   within REUSE_GMRES_MAX iterations (measured: N = 1024, Rq 0.66 um, a 40-step window: 190
   factorisations instead of 489, 99 instead of 147 ms a step). There the factorisation is made in
   single precision (FB_SINGLE_LU) and even its own Newton step is solved by that GMRES on the exact
-  system: the solves with it are memory-bound, and half the bytes made 60-step windows 11-22 %
+  system: the solves with it are memory-bound, and half the bytes made 77-136-step windows 11-22 %
   faster at N = 1024, the same solutions to 1e-11; "krylov": the banded-preconditioned GMRES above. First guess of a time step:
   the previous state carried with the mean surface travel, its interpenetrating gaps closed
   (_close_gaps); in the Eq. 12 loop first the previous feedback's solution of the same step
@@ -859,18 +859,10 @@ class _Solver:
             if info == 0 and np.isfinite(lu).all():
                 f = _FBFactor(n, G, S, keep, rows, sdiag, ssub, J[S].astype(np.float32), (lu, piv), rs)
                 self.fb_factor = f
-                op = self._fb_operator(ap, ah, tsub, tdiag, a1, b1, G, da, db, st)
-                rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
-                d, its, ok = _gmres(lambda v: op(v) * rs, f.solve, rhs * rs, rtol, REUSE_GMRES_MAX, 1)
-                self.n_gmres += its
-                self.n_fft += its
+                d, _, ok = self._fb_gmres(f, ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
                 if ok:
                     return d, rs
-                self.n_single_fail += 1
-                J = np.empty((m, mr))            # refactorise in double precision
-                rs = kern.fb_jacobian(ap, ah, grid.kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx / st.w, ps, hs,
-                                      hc, J, sdiag, ssub)
-                kern.eliminate_runs(J, np.zeros(m), S, sdiag, ssub)
+                self.n_single_fail += 1           # J itself is intact (the LU was of a copy): factorise it in double
         lu, piv, _ = lapack.dgetrf(J[rows], overwrite_a=True)   # LAPACK directly: scipy's wrappers cost ~1/3 of a small LU
         f = _FBFactor(n, G, S, keep, rows, sdiag, ssub, J[S], (lu, piv), rs)
         if self.lu_reuse:
@@ -888,14 +880,21 @@ class _Solver:
         if f is None or not np.array_equal(f.G, G):
             return None
         rs = f.rs
+        d, its, ok = self._fb_gmres(f, ap, ah, tsub, tdiag, a1, b1, G, da, db, st, rhs)
+        if not ok or its > REUSE_REFRESH_ITS:
+            self.fb_factor = None
+        return (d, rs) if ok else None
+
+    def _fb_gmres(self, f: _FBFactor, ap, ah, tsub, tdiag, a1, b1, G, da, db, st: _Step, rhs):
+        """GMRES on _fb_step's exact system in f's row scales, preconditioned by the factorisation f
+        (inexact Newton tolerance). Returns (d, iterations, converged)."""
+        rs = f.rs
         op = self._fb_operator(ap, ah, tsub, tdiag, a1, b1, G, da, db, st)
         rtol = min(KRYLOV_NEWTON_RTOL_MAX, max(KRYLOV_NEWTON_RTOL, 1e-2 * self.last_step))
         d, its, ok = _gmres(lambda v: op(v) * rs, f.solve, rhs * rs, rtol, REUSE_GMRES_MAX, 1)
         self.n_gmres += its
         self.n_fft += its
-        if not ok or its > REUSE_REFRESH_ITS:
-            self.fb_factor = None
-        return (d, rs) if ok else None
+        return d, its, ok
 
     def _fb_operator(self, ap, ah, tsub, tdiag, a1, b1, G, da, db, st: _Step):
         """The matrix of _fb_step's system as a product (unscaled rows; deflection by FFT)."""

@@ -706,6 +706,30 @@ def test_factorisation_solve_inverts_the_newton_matrix(monkeypatch, single):
             assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b)), name
 
 
+def test_a_single_precision_step_that_fails_is_factorised_again_in_double(monkeypatch):
+    # GMRES on a fresh single-precision factorisation not converging (forced here; 0 times measured)
+    # falls back to the double LU of the same (intact) matrix: the same engagement as double LUs
+    kin, opts, rough = _reuse_case()
+    monkeypatch.setattr(ehl, "FB_SINGLE_LU", False)
+    ref = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
+    monkeypatch.setattr(ehl, "FB_SINGLE_LU", True)
+    orig = ehl._Solver._fb_gmres
+    solvers = []
+
+    def single_fails(self, f, *a):
+        if f.lu[0].dtype == np.float32 and self.fb_factor is f and f is not getattr(self, "_seen_f", None):
+            self._seen_f = f                      # the fresh factorisation's own step
+            solvers.append(self)
+            return None, 0, False
+        return orig(self, f, *a)
+    monkeypatch.setattr(ehl._Solver, "_fb_gmres", single_fails)
+    res = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("reuse"))
+    assert solvers and solvers[-1].n_single_fail > 0
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "h_min_m"):
+        a, b = getattr(res, name), getattr(ref, name)
+        assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b)), name
+
+
 def test_contact_nodes_carry_the_load_in_the_dry_limit():
     kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
     slow = dataclasses.replace(kin, u1_m_s=kin.u1_m_s * 1e-3, u2_m_s=kin.u2_m_s * 1e-3,
