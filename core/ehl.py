@@ -159,6 +159,7 @@ FRICTION_BLEND_WIDTH = 0.1
 FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_SINGLE_LU = True              # Fischer-Burmeister, "reuse": factorisations in single precision, GMRES on the exact system (_fb_dense)
+FB_NEWTON_KERNEL = True          # Fischer-Burmeister, dense LU, N <= DENSE_DEFLECTION_MAX_N: the Newton iteration in one kernel
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
 DISCRETIZATION_MARGIN = 0.1      # a later Eq. 12 feedback keeps the grid and time steps while amax and max|u| stay within 10 %
@@ -965,6 +966,8 @@ class _Solver:
         """The Newton iteration of solve_fb from (p, h0, theta)."""
         n = self.grid.n
         ps = self.p_scale
+        if FB_NEWTON_KERNEL and not krylov and not self.lu_reuse and n <= DENSE_DEFLECTION_MAX_N and not DEBUG:
+            return self._fb_newton_kernel(p, h0, theta, st, where, max_iter)
         cap = MAX_STEP * max(1.0, float(p.max()) / ps)
         F, resid, da, db, gap = self._fb_system(p, h0, theta, st)
         mx = math.inf
@@ -1011,6 +1014,34 @@ class _Solver:
                 return p, h0, F, it + 1, mx, eload
         raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO) did not converge in {max_iter} "
                                f"iterations; load error {abs(resid[-1]):.2e}")
+
+    def _fb_newton_kernel(self, p, h0, theta, st: _Step, where: str, max_iter: int):
+        """_fb_newton's iteration on a small grid by one kernel (ehl_kernels.fb_newton_dense: the same
+        steps, line search and tests; dense deflection and LU)."""
+        grid, lb = self.grid, self.lb
+        parabola = grid.x * grid.x / (2.0 * st.req)
+        m_old = st.m_old if st.inv_dt else parabola
+        try:
+            ok, p, theta, h0, its, mx, eload, n_sys = kern.fb_newton_dense(
+                np.ascontiguousarray(p, dtype=float), float(h0), np.ascontiguousarray(theta, dtype=float),
+                grid.dense, grid.kern, parabola, st.rough, m_old, float(st.inv_dt), st.ur, st.us, grid.dx, st.w,
+                self.p_scale, self.h_scale, int(max_iter), CONTACT_FILM_M, FB_GAP_SCALE, OPEN_WIDTH,
+                FB_ELIMINATE_B1, MAX_STEP, TOL_DP, TOL_LOAD, FB_LINE_SEARCH, FB_NONMONOTONE,
+                lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0)
+        except np.linalg.LinAlgError:            # a singular Newton matrix: this start fails (splits follow)
+            raise ConvergenceError(where, math.inf, "Newton (Fischer-Burmeister, JFO): singular Newton matrix") from None
+        self.n_iter += its
+        self.n_factor += its
+        self.n_fft += n_sys + its
+        self.last_step = mx
+        if not ok:
+            raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO) did not converge in {max_iter} "
+                                   f"iterations; load error {eload:.2e}")
+        p = np.maximum(p, 0.0)
+        theta = np.minimum(theta, 1.0)
+        F = self._fb_system(p, h0, theta, st)[0]
+        F.contact = F.h <= CONTACT_FILM_M * (1.0 + 1e-6)
+        return p, h0, F, its, mx, eload
 
     def _close_gaps(self, p, h0, st: _Step, rounds: int = 10):
         """Predictor: the moved roughness, under the previous pressure, leaves nodes below the contact

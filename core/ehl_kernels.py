@@ -379,3 +379,161 @@ def fb_bands(p, h, f, fh, fp, rho, drho, m, theta, op, dop, ur, inv_dt, dx, h_c)
     ap[1, 0] = 1.0
     ap[1, n - 1] = 1.0
     return ap, ah, tsub, tdiag
+
+
+@nb.njit(cache=True)
+def _fb_film(K, p, h0, parabola, rough):
+    """Film (Eq. 6) on a small grid: h0 + x^2 / 2R + K p - (S1 + S2), K the dense influence matrix."""
+    return h0 + parabola + np.dot(K, p) - rough
+
+
+@nb.njit(cache=True)
+def _fb_dense_step(p, resid, da, db, gap, bands, K, kern, dx, w, p_scale, h_scale, gap_h, eliminate_b1):
+    """One Newton step (dp, dtheta, dh0 / h_s, merit row scales) of the Fischer-Burmeister system by
+    dense LU: core.ehl._Solver._fb_step and _fb_dense in one kernel (the pressure-branch nodes' phi rows
+    eliminated, the nodes cavitated at p = 0 eliminated by their bidiagonal runs, the rest by LU)."""
+    ap, ah, tsub, tdiag = bands
+    n = p.shape[0]
+    k = 0
+    for i in range(1, n - 1):
+        if gap[i]:
+            k += 1
+    G = np.empty(k, dtype=np.int64)
+    r = 0
+    for i in range(1, n - 1):
+        if gap[i]:
+            G[r] = i
+            r += 1
+    m = n + k + 1
+    a1, b1 = np.empty(n), np.empty(n)
+    a_part, t_part = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        pb = (not gap[i]) or i == 0 or i == n - 1
+        if i == 0 or i == n - 1:
+            a1[i], b1[i] = 0.0, 1.0
+        elif pb:
+            a1[i], b1[i] = da[i], db[i]
+        else:
+            a1[i], b1[i] = 0.0, 1.0
+        if pb and i != 0 and i != n - 1:
+            phi = resid[n + i]
+            den = a1[i] * a1[i] + b1[i] * b1[i]
+            a_part[i] = -phi * a1[i] / den
+            t_part[i] = phi * b1[i] / den
+    dp_part = p_scale * a_part
+    Kdp = np.dot(K, dp_part)
+    jp = band_apply(ap, dp_part) + band_apply(ah, Kdp)
+    jp[0] += tdiag[0] * t_part[0]
+    for i in range(1, n):
+        jp[i] += tdiag[i] * t_part[i] + tsub[i] * t_part[i - 1]
+    rhs = np.empty(m)
+    for i in range(n):
+        rhs[i] = -resid[i] - jp[i]
+    for r in range(k):
+        g = G[r]
+        rhs[n + r] = -resid[n + g] - da[g] / gap_h * Kdp[g]
+    rhs[m - 1] = -resid[2 * n] - dx / w * dp_part.sum()
+    # the nodes cavitated at p = 0: their columns have no dense part (see _fb_dense)
+    col_of = np.full(n, -1, dtype=np.int64)
+    ns = 0
+    for i in range(n):
+        if 0 < i < n - 1 and b1[i] <= eliminate_b1 and a1[i] > 0.5 and tdiag[i] != 0.0:
+            ns += 1
+    S = np.empty(ns, dtype=np.int64)
+    keep = np.empty(n - ns, dtype=np.int64)
+    q, c = 0, 0
+    for i in range(n):
+        if 0 < i < n - 1 and b1[i] <= eliminate_b1 and a1[i] > 0.5 and tdiag[i] != 0.0:
+            S[q] = i
+            q += 1
+        else:
+            keep[c] = i
+            col_of[i] = c
+            c += 1
+    nk = n - ns
+    mr = nk + k + 1
+    J = np.empty((m, mr))
+    sdiag, ssub = np.empty(n), np.empty(n)
+    rs = fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx / w, p_scale, h_scale, gap_h,
+                     J, sdiag, ssub)
+    b = rhs * rs
+    eliminate_runs(J, b, S, sdiag, ssub)
+    A = np.empty((mr, mr))
+    bb = np.empty(mr)
+    for c in range(nk):
+        A[c] = J[keep[c]]
+        bb[c] = b[keep[c]]
+    for c in range(nk, mr):
+        A[c] = J[n + c - nk]
+        bb[c] = b[n + c - nk]
+    x = np.linalg.solve(A, bb)
+    d = np.empty(m)
+    for c in range(nk):
+        d[keep[c]] = x[c]
+    for c in range(nk, mr):
+        d[n + c - nk] = x[c]
+    for q in range(ns):
+        i = S[q]
+        d[i] = b[i] - np.dot(J[i], x)
+    dp = np.empty(n)
+    dth = np.empty(n)
+    for i in range(n):
+        dp[i] = p_scale * (b1[i] * d[i] + a_part[i])
+        dth[i] = a1[i] * d[i] + t_part[i]
+    for r in range(k):
+        dth[G[r]] = d[n + r]
+    dth[0] = 0.0
+    dth[n - 1] = 0.0
+    merit_scale = np.ones(2 * n + 1)
+    merit_scale[:n] = rs[:n]
+    merit_scale[2 * n] = rs[m - 1]
+    return dp, dth, d[m - 1] * h_scale, merit_scale
+
+
+@nb.njit(cache=True)
+def fb_newton_dense(p, h0, theta, K, kern, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
+                    max_iter, h_c, gap_scale, open_width, eliminate_b1, max_step, tol_dp, tol_load,
+                    line_search, nonmonotone, eta0, ln_term, z, p0, rho0, tau0):
+    """core.ehl._Solver._fb_newton on a small grid (dense deflection, dense LU), the whole Newton
+    iteration in one kernel: on the reduced grids (N ~ 128) the Python loop's calls, not the
+    arithmetic, were ~90 % of a step (measured: 1.1 ms a Newton iteration at N = 128). The same
+    iteration: capped steps, a backtracking line search with the nonmonotone acceptance against the
+    largest of the last `nonmonotone` merits, convergence on max|dp| / p_H, the step and the load.
+    Returns (converged, p, theta, h0, iterations, last max step, load error, field evaluations);
+    p and theta unclipped (the caller clips the round-off as _fb_newton does)."""
+    n = p.shape[0]
+    gap_h = gap_scale * h_c
+    pmax = p.max()
+    cap = max_step * max(1.0, pmax / p_scale)
+    h = _fb_film(K, p, h0, parabola, rough)
+    mo = m_old if inv_dt != 0.0 else h
+    (rho, drho, eta, dln, etas, f, fh, fp, contact, mm, op, dop, resid, da, db, gap) = fb_fields(
+        p, h, theta, mo, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale, open_width, eta0, ln_term, z, p0, rho0, tau0)
+    n_sys = 1
+    mx = np.inf
+    merits = np.zeros(max_iter)
+    for it in range(max_iter):
+        bands = fb_bands(p, h, f, fh, fp, rho, drho, mm, theta, op, dop, ur, inv_dt, dx, h_c)
+        dp, dth, dh0, rsm = _fb_dense_step(p, resid, da, db, gap, bands, K, kern, dx, w, p_scale, h_scale,
+                                           gap_h, eliminate_b1)
+        mx = max(np.abs(dp).max() / p_scale, np.abs(dth).max())
+        lam = 1.0 if mx < cap else cap / mx
+        merits[it] = np.sqrt(np.sum((resid * rsm) ** 2))
+        mref = merits[max(0, it - nonmonotone + 1):it + 1].max()
+        for trial in range(line_search):
+            if trial:
+                lam *= 0.5
+            pt, tt, ht = p + lam * dp, theta + lam * dth, h0 + lam * dh0
+            h = _fb_film(K, pt, ht, parabola, rough)
+            mo = m_old if inv_dt != 0.0 else h
+            (rho, drho, eta, dln, etas, f, fh, fp, contact, mm, op, dop, resid, da, db, gap) = fb_fields(
+                pt, h, tt, mo, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale, open_width, eta0, ln_term, z, p0,
+                rho0, tau0)
+            n_sys += 1
+            if np.sqrt(np.sum((resid * rsm) ** 2)) <= (1.0 - 1e-4 * lam) * mref or mx * lam < tol_dp:
+                break
+        p, theta, h0 = pt, tt, ht
+        eload = abs(resid[2 * n])
+        if mx * lam < tol_dp and mx < 10.0 * tol_dp and eload < tol_load:
+            return True, p, theta, h0, it + 1, mx, eload, n_sys
+    return False, p, theta, h0, max_iter, mx, abs(resid[2 * n]), n_sys

@@ -624,6 +624,35 @@ def test_transported_and_closed_start_saves_newton_iterations_over_a_window(monk
     assert full < 0.8 * plain and full < 0.8 * closed_only
 
 
+def test_newton_kernel_is_the_python_iteration(monkeypatch):
+    # on small grids (dense deflection and LU) the whole Newton iteration of a step runs in one numba
+    # kernel (ehl_kernels.fb_newton_dense); _Solver._fb_newton's Python loop (still used above 256
+    # nodes) is the reference: the same steps, line search and tests, so the same roots. Measured on
+    # this window: cm, Fs, h_min equal to 1e-12 of their peaks, the same Newton iterations; asserted
+    # 1e-9 (round-off in the deflection and the LU can move a line search's accept by an ulp)
+    monkeypatch.setattr(ehl, "FB_NEWTON_KERNEL", False)
+    ref = fb_window()
+    monkeypatch.setattr(ehl, "FB_NEWTON_KERNEL", True)
+    res = fb_window()
+    assert res.grid_points <= ehl.DENSE_DEFLECTION_MAX_N
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "h_min_m", "asperity_load_fraction"):
+        a, b = getattr(res, name), getattr(ref, name)
+        assert np.nanmax(np.abs(a - b)) <= 1e-9 * np.nanmax(np.abs(b)), name
+    assert abs(int(res.newton_iterations.sum()) - int(ref.newton_iterations.sum())) <= 0.02 * ref.newton_iterations.sum()
+
+
+def test_newton_kernel_that_does_not_converge_raises_where(monkeypatch):
+    # a step that does not converge in its iteration limit is an error naming the step, by either path
+    seen = step20_state(monkeypatch)
+    S, st, p, h0 = seen["solver"], seen["st"], seen["p"], seen["h0"]
+    monkeypatch.setattr(ehl, "FB_PREDICT", False)
+    for flag in (True, False):
+        monkeypatch.setattr(ehl, "FB_NEWTON_KERNEL", flag)
+        with pytest.raises(ConvergenceError, match="did not converge in 2 iterations") as e:
+            S.solve_fb(p.copy(), h0, st, "time step 20 (check)", 2, False, seen["theta"].copy())
+        assert "time step 20" in str(e.value)
+
+
 def test_transport_carries_a_profile_downstream_and_keeps_its_mass():
     i = np.arange(64.0)
     a = np.exp(-((i - 20.0) / 3.0) ** 2)
