@@ -160,6 +160,17 @@ FB_MAX_NEWTON = 200              # Fischer-Burmeister: Newton iterations a step
 FB_GAP_SCALE = 1.0               # Fischer-Burmeister: the gap branch measures h - h_c in units of this many h_c
 FB_SINGLE_LU = True              # Fischer-Burmeister, "reuse": factorisations in single precision, GMRES on the exact system (_fb_dense)
 FB_NEWTON_KERNEL = True          # Fischer-Burmeister, dense LU, N <= DENSE_DEFLECTION_MAX_N: the Newton iteration in one kernel
+# A node near an asperity contact (gap branch) carries the mass rho theta h_c, 100-300x less than its
+# neighbours', so the Newton step asks its fill fraction for jumps of 10-1e4 (past theta <= 1, the FB
+# row's kink, which the linearisation does not see) and the cap cuts the whole step to a few %. For
+# the first FB_PROJECT_CONTACT_FILL iterations of a step the trial iterates keep such a node's theta
+# at or below max(1, theta) (a projection onto the bound; the equations and roots are unchanged);
+# after that the plain iteration (unlimited, a state of step 20 of the tests' rough window cycled for
+# 200 iterations). Measured, reduced grid (128 nodes), all Newton iterations of a coupled point,
+# without / with: 3000 Hz Rq 0.66 38484 / 33314, 1700 Hz Rq 0.3 59985 / 47064, 800 Hz Rq 0.66
+# 192551 / 151500 (7 / 6 feedbacks); limits 15 and 60 within 5 % of 30; N = 1024 windows (s = 0.95,
+# 0.15; unlimited): 627 / 536, 1090 / 1006.
+FB_PROJECT_CONTACT_FILL = 30
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
 DISCRETIZATION_MARGIN = 0.1      # a later Eq. 12 feedback keeps the grid and time steps while amax and max|u| stay within 10 %
@@ -990,6 +1001,9 @@ class _Solver:
                 if trial:
                     lam *= 0.5
                 pt, tt, ht = p + lam * dp, theta + lam * dth, h0 + lam * dh0
+                if it < FB_PROJECT_CONTACT_FILL:
+                    msk = gap & (tt > 1.0) & (dth > 0.0)
+                    tt[msk] = np.maximum(1.0, theta[msk])
                 Ft, rt, dat, dbt, gt = self._fb_system(pt, ht, tt, st)
                 if np.linalg.norm(rt * rs) <= (1.0 - 1e-4 * lam) * mref or mx * lam < TOL_DP:
                     break
@@ -1027,7 +1041,7 @@ class _Solver:
                 grid.dense, grid.kern, parabola, st.rough, m_old, float(st.inv_dt), st.ur, st.us, grid.dx, st.w,
                 self.p_scale, self.h_scale, int(max_iter), CONTACT_FILM_M, FB_GAP_SCALE, OPEN_WIDTH,
                 FB_ELIMINATE_B1, MAX_STEP, TOL_DP, TOL_LOAD, FB_LINE_SEARCH, FB_NONMONOTONE,
-                lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0)
+                lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0, FB_PROJECT_CONTACT_FILL)
         except np.linalg.LinAlgError:            # a singular Newton matrix: this start fails (splits follow)
             raise ConvergenceError(where, math.inf, "Newton (Fischer-Burmeister, JFO): singular Newton matrix") from None
         self.n_iter += its
