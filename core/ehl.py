@@ -177,6 +177,12 @@ DISCRETIZATION_MARGIN = 0.1      # a later Eq. 12 feedback keeps the grid and ti
 TRAVEL_MARGIN = 0.02             # roughness anchored with the nominal surface travel + 2 % (the vibratory part is ~1e-3 of it)
 WARM_LOAD_CHANGE = 2e-3          # a step warm-starts only if its load moved less than this since that feedback
 WARM_MAX_NEWTON = 12             # Newton iterations allowed from a warm-start guess before the usual start (a cold step takes ~10)
+# ... or the mean Newton iterations of this engagement's cold steps so far, if more, up to this many:
+# a reduced grid's cold steps take 20-33 (a warm try that fails there costs less than a cold step).
+# Measured, reduced grid, all Newton iterations of a coupled point, budget 12 / this rule: 600 Hz
+# Rq 0.66 283138 / 237821 (fixed 20: 247050, 30: 236789), 800 Hz Rq 0.66 215506 / 174087, 1700 Hz
+# Rq 0.3 53681 / 52414. At N = 1024 cold steps take ~11: the budget stays 12.
+WARM_MAX_NEWTON_CAP = 40
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 
 
@@ -601,6 +607,8 @@ class _Solver:
         self.grid, self.lb = grid, lb
         self.complementarity = complementarity
         self.n_warm_fail = 0             # warm-start guesses from which Newton did not converge
+        self.cold_iterations = 0         # Newton iterations of the steps solved without a warm start ...
+        self.cold_steps = 0              # ... and their number (the warm-start budget, _warm_budget)
         self.warm_used = False
         if linear_solver == "auto":
             # Fischer-Burmeister: the reused factorisation (measured, N = 1024, Rq 0.66 um, 40-step window:
@@ -952,11 +960,23 @@ class _Solver:
         if guess is not None:
             gp, gh0, gth = guess
             try:
-                out = self._fb_newton(gp, gh0, np.minimum(gth, 1.0), st, where, WARM_MAX_NEWTON, krylov)
+                out = self._fb_newton(gp, gh0, np.minimum(gth, 1.0), st, where, self._warm_budget(), krylov)
                 self.warm_used = True
                 return out
             except ConvergenceError:
                 self.n_warm_fail += 1
+        out = self._fb_cold(p, h0, theta, st, where, max_iter, krylov, travel_nodes)
+        self.cold_iterations += out[3]
+        self.cold_steps += 1
+        return out
+
+    def _warm_budget(self) -> int:
+        """Newton iterations allowed from a warm-start guess (see WARM_MAX_NEWTON_CAP)."""
+        mean = self.cold_iterations / self.cold_steps if self.cold_steps else 0.0
+        return int(min(WARM_MAX_NEWTON_CAP, max(WARM_MAX_NEWTON, round(mean))))
+
+    def _fb_cold(self, p, h0, theta, st: _Step, where: str, max_iter: int, krylov: bool, travel_nodes: float):
+        """solve_fb from the transported, gap-closed previous state, or from that state itself."""
         if FB_PREDICT:
             # the predicted start: the previous state carried with the surfaces' travel (roughness
             # features and their pressure move with them; measured, N = 1024, Rq 0.66 um, 20-step
@@ -1588,7 +1608,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     keep_states: return every step's solution (result.states; Fischer-Burmeister only).
     warm_start: the states of an engagement on the same time steps and grid (the previous Eq. 12
     feedback): each step's Newton starts there first, then, if it does not converge in
-    WARM_MAX_NEWTON iterations, as without it. Only the first guess changes, not the equations;
+    its budget (_Solver._warm_budget: WARM_MAX_NEWTON, or the mean of the cold steps), as without it. Only the first guess changes, not the equations;
     states of another shape are ignored.
     discretization: the previous feedback's (result.discretization): a rough engagement keeps its grid
     and time steps while its amax and max |u| dt / dx stay within DISCRETIZATION_MARGIN of what they

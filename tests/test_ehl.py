@@ -894,6 +894,32 @@ def test_warm_start_from_the_previous_feedback_gives_the_same_engagement_in_fewe
     assert moved.warm_steps == 0 and not any("warm-start" in n for n in moved.notes)
 
 
+def test_warm_start_budget_follows_the_cold_steps_between_its_floor_and_cap(monkeypatch):
+    # a warm try may take as many Newton iterations as this engagement's cold steps took on average
+    # (a reduced grid's 20-33), never fewer than WARM_MAX_NEWTON nor more than WARM_MAX_NEWTON_CAP
+    grid = ehl.Grid(1.85e-4, 64, EP)
+    S = ehl._Solver(grid, ehl._Lub.of(LUB90), 1e9, 1e-5, "dense", "fischer_burmeister")
+    assert S._warm_budget() == ehl.WARM_MAX_NEWTON                      # no cold step yet
+    S.cold_iterations, S.cold_steps = 5 * 8, 8
+    assert S._warm_budget() == ehl.WARM_MAX_NEWTON
+    S.cold_iterations, S.cold_steps = 25 * 8 + 2, 8
+    assert S._warm_budget() == 25
+    S.cold_iterations, S.cold_steps = 90 * 8, 8
+    assert S._warm_budget() == ehl.WARM_MAX_NEWTON_CAP
+    # solve_engagement counts its cold steps: every step of an engagement without a warm start
+    seen = []
+    orig = ehl._Solver.__init__
+
+    def spy(self, *a, **k):
+        orig(self, *a, **k)
+        seen.append(self)
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.303), points=11)
+    monkeypatch.setattr(ehl._Solver, "__init__", spy)
+    r = ehl.solve_engagement(kin, LUB90, Roughness.from_rq(0.3e-6), GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6))
+    assert seen[-1].cold_steps >= r.time_s.shape[0] - 1
+    assert seen[-1].cold_iterations >= seen[-1].cold_steps
+
+
 def test_the_next_feedback_keeps_the_grid_and_time_steps_while_they_fit():
     # chosen afresh, the rule's step count ceil(T max|u| / dx) and the domain (amax of the peak load)
     # moved with every feedback's dynamics (1137 <-> 1138 steps at 2900 Hz Rq 0.66 um), so the loop's
