@@ -67,10 +67,14 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   factorisations instead of 489, 99 instead of 147 ms a step). There the factorisation is made in
   single precision (FB_SINGLE_LU) and even its own Newton step is solved by that GMRES on the exact
   system: the solves with it are memory-bound, and half the bytes made 77-136-step windows 11-22 %
-  faster at N = 1024, the same solutions to 1e-11; "krylov": the banded-preconditioned GMRES above. First guess of a time step:
+  faster at N = 1024, the same solutions to 1e-11; "krylov": the banded-preconditioned GMRES above.
+  Small grids ("dense", N <= DENSE_DEFLECTION_MAX_N) run a step's whole Newton iteration in one
+  numba kernel (ehl_kernels.fb_newton_dense, FB_NEWTON_KERNEL; _Solver._fb_newton's Python loop is
+  the reference). In the trial iterates of a step's first FB_PROJECT_CONTACT_FILL iterations an
+  asperity-contact node's fill fraction is held at theta <= 1. First guess of a time step:
   the previous state carried with the mean surface travel, its interpenetrating gaps closed
   (_close_gaps); in the Eq. 12 loop first the previous feedback's solution of the same step
-  (warm_start). Why the formulation: with the
+  (warm_start, with a Newton budget of at least WARM_MAX_NEWTON iterations). Why the formulation: with the
   active set the discrete rough problem had several solutions (nodes held at p = 0 between
   interpenetrating surfaces, films down to -0.75 um), so the rough EHL map jumped and the Eq. 12
   loop stalled; with this formulation a 1e-9..1e-6 load change moves the outputs in proportion and
