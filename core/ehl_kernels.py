@@ -408,14 +408,10 @@ def _fb_dense_step(p, resid, da, db, gap, bands, K, kern, dx, w, p_scale, h_scal
     a1, b1 = np.empty(n), np.empty(n)
     a_part, t_part = np.zeros(n), np.zeros(n)
     for i in range(n):
-        pb = (not gap[i]) or i == 0 or i == n - 1
-        if i == 0 or i == n - 1:
+        if i == 0 or i == n - 1 or gap[i]:     # the ends (theta = 1 kept) and the gap-branch nodes
             a1[i], b1[i] = 0.0, 1.0
-        elif pb:
+        else:                                   # a pressure-branch node: its phi row eliminated
             a1[i], b1[i] = da[i], db[i]
-        else:
-            a1[i], b1[i] = 0.0, 1.0
-        if pb and i != 0 and i != n - 1:
             phi = resid[n + i]
             den = a1[i] * a1[i] + b1[i] * b1[i]
             a_part[i] = -phi * a1[i] / den
@@ -434,23 +430,14 @@ def _fb_dense_step(p, resid, da, db, gap, bands, K, kern, dx, w, p_scale, h_scal
         rhs[n + r] = -resid[n + g] - da[g] / gap_h * Kdp[g]
     rhs[m - 1] = -resid[2 * n] - dx / w * dp_part.sum()
     # the nodes cavitated at p = 0: their columns have no dense part (see _fb_dense)
+    drop = np.zeros(n, dtype=np.bool_)
+    for i in range(1, n - 1):
+        drop[i] = b1[i] <= eliminate_b1 and a1[i] > 0.5 and tdiag[i] != 0.0
+    S = np.nonzero(drop)[0]
+    keep = np.nonzero(~drop)[0]
+    ns, nk = S.shape[0], keep.shape[0]
     col_of = np.full(n, -1, dtype=np.int64)
-    ns = 0
-    for i in range(n):
-        if 0 < i < n - 1 and b1[i] <= eliminate_b1 and a1[i] > 0.5 and tdiag[i] != 0.0:
-            ns += 1
-    S = np.empty(ns, dtype=np.int64)
-    keep = np.empty(n - ns, dtype=np.int64)
-    q, c = 0, 0
-    for i in range(n):
-        if 0 < i < n - 1 and b1[i] <= eliminate_b1 and a1[i] > 0.5 and tdiag[i] != 0.0:
-            S[q] = i
-            q += 1
-        else:
-            keep[c] = i
-            col_of[i] = c
-            c += 1
-    nk = n - ns
+    col_of[keep] = np.arange(nk)
     mr = nk + k + 1
     J = np.empty((m, mr))
     sdiag, ssub = np.empty(n), np.empty(n)
