@@ -175,6 +175,14 @@ FB_NEWTON_KERNEL = True          # Fischer-Burmeister, dense LU, N <= DENSE_DEFL
 # 192551 / 151500 (7 / 6 feedbacks); limits 15 and 60 within 5 % of 30; N = 1024 windows (s = 0.95,
 # 0.15; unlimited): 627 / 536, 1090 / 1006.
 FB_PROJECT_CONTACT_FILL = 30
+# The same bound for the other nodes, at every iteration: a trial iterate keeps a pressure-branch
+# node's theta <= 1. The full Newton step from the predicted start pushes a few nodes at the
+# cavitation boundary past theta = 1 (the FB kink), the merit rises there and the line search halves
+# the whole step (at N = 1024 the first 3-4 iterations of a step are cut to 1/4-1/2). Measured, the
+# same solutions to 10 digits: reduced grid, 3000 Hz Rq 0.66 coupled point (Python path) 32157 ->
+# 29077 Newton iterations; N = 1024 pitch window (48 steps) 9.88 -> 9.54 a step, 301 -> 252
+# factorisations. Clipping p >= 0 as well was worse (reduced point: 69107, 38 split steps).
+FB_PROJECT_FILL_BOUND = True
 FB_PREDICT = True                # Fischer-Burmeister: close the moved roughness's gaps before Newton (_close_gaps)
 FB_ELIMINATE_B1 = 1e-12          # Fischer-Burmeister, dense step: a node whose column is scaled by b1 below this is eliminated
 DISCRETIZATION_MARGIN = 0.1      # a later Eq. 12 feedback keeps the grid and time steps while amax and max|u| stay within 10 %
@@ -1028,6 +1036,8 @@ class _Solver:
                 if it < FB_PROJECT_CONTACT_FILL:
                     msk = gap & (tt > 1.0) & (dth > 0.0)
                     tt[msk] = np.maximum(1.0, theta[msk])
+                if FB_PROJECT_FILL_BOUND:
+                    np.minimum(tt, 1.0, out=tt, where=~gap)
                 Ft, rt, dat, dbt, gt = self._fb_system(pt, ht, tt, st)
                 if np.linalg.norm(rt * rs) <= (1.0 - 1e-4 * lam) * mref or mx * lam < TOL_DP:
                     break
@@ -1065,7 +1075,8 @@ class _Solver:
                 grid.dense, grid.kern, parabola, st.rough, m_old, float(st.inv_dt), st.ur, st.us, grid.dx, st.w,
                 self.p_scale, self.h_scale, int(max_iter), CONTACT_FILM_M, FB_GAP_SCALE, OPEN_WIDTH,
                 FB_ELIMINATE_B1, MAX_STEP, TOL_DP, TOL_LOAD, FB_LINE_SEARCH, FB_NONMONOTONE,
-                lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0, FB_PROJECT_CONTACT_FILL)
+                lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0, FB_PROJECT_CONTACT_FILL,
+                FB_PROJECT_FILL_BOUND)
         except np.linalg.LinAlgError:            # a singular Newton matrix: this start fails (splits follow)
             raise ConvergenceError(where, math.inf, "Newton (Fischer-Burmeister, JFO): singular Newton matrix") from None
         self.n_iter += its

@@ -480,13 +480,15 @@ def _fb_dense_step(p, resid, da, db, gap, bands, K, kern, dx, w, p_scale, h_scal
 @nb.njit(cache=True)
 def fb_newton_dense(p, h0, theta, K, kern, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
                     max_iter, h_c, gap_scale, open_width, eliminate_b1, max_step, tol_dp, tol_load,
-                    line_search, nonmonotone, eta0, ln_term, z, p0, rho0, tau0, project_contact_fill):
+                    line_search, nonmonotone, eta0, ln_term, z, p0, rho0, tau0, project_contact_fill,
+                    project_fill_bound):
     """core.ehl._Solver._fb_newton on a small grid (dense deflection, dense LU), the whole Newton
     iteration in one kernel: on the reduced grids (N ~ 128) the Python loop's calls, not the
     arithmetic, were ~90 % of a step (measured: 1.1 ms a Newton iteration at N = 128). The same
     iteration: capped steps, a backtracking line search with the nonmonotone acceptance against the
     largest of the last `nonmonotone` merits, the contact nodes' fill fractions projected
-    (during the first project_contact_fill iterations), convergence on max|dp| / p_H, the step and the load.
+    (during the first project_contact_fill iterations) and, with project_fill_bound, the other nodes'
+    at theta <= 1, convergence on max|dp| / p_H, the step and the load.
     Returns (converged, p, theta, h0, iterations, last max step, load error, field evaluations);
     p and theta unclipped (the caller clips the round-off as _fb_newton does)."""
     n = p.shape[0]
@@ -517,6 +519,10 @@ def fb_newton_dense(p, h0, theta, K, kern, parabola, rough, m_old, inv_dt, ur, u
                 for i in range(n):
                     if gap0[i] and tt[i] > 1.0 and dth[i] > 0.0:
                         tt[i] = max(1.0, theta[i])
+            if project_fill_bound:             # see core.ehl.FB_PROJECT_FILL_BOUND
+                for i in range(n):
+                    if not gap0[i] and tt[i] > 1.0:
+                        tt[i] = 1.0
             h = _fb_film(K, pt, ht, parabola, rough)
             mo = m_old if inv_dt != 0.0 else h
             (rho, drho, eta, dln, etas, f, fh, fp, contact, mm, op, dop, resid, da, db, gap) = fb_fields(
