@@ -641,6 +641,23 @@ def test_newton_kernel_is_the_python_iteration(monkeypatch):
     assert abs(int(res.newton_iterations.sum()) - int(ref.newton_iterations.sum())) <= 0.02 * ref.newton_iterations.sum()
 
 
+def test_fill_bound_of_the_trial_iterates_keeps_the_roots(monkeypatch):
+    # FB_PROJECT_FILL_BOUND holds a pressure-branch node's theta <= 1 in the line search's trial
+    # iterates; a projection onto the bound, so the same discrete solution. Measured on this window
+    # (kernel path): cm, Fs, h_min and the asperity load fraction equal to 6e-12 of their peaks, 518
+    # Newton iterations without and 536 with it (on coupled reduced-grid points it saves 3-12 %,
+    # core/ehl.py). Asserted: the roots to 1e-9, and no split steps either way
+    runs = {}
+    for flag in (False, True):
+        monkeypatch.setattr(ehl, "FB_PROJECT_FILL_BOUND", flag)
+        runs[flag] = fb_window()
+    a, b = runs[False], runs[True]
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "h_min_m", "asperity_load_fraction"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.nanmax(np.abs(x - y)) <= 1e-9 * np.nanmax(np.abs(x)), name
+    assert not np.any(a.step_splits) and not np.any(b.step_splits)
+
+
 def test_newton_kernel_that_does_not_converge_raises_where(monkeypatch):
     # a step that does not converge in its iteration limit is an error naming the step, by either path
     seen = step20_state(monkeypatch)
