@@ -71,7 +71,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   Small grids ("dense", N <= DENSE_DEFLECTION_MAX_N) run a step's whole Newton iteration in one
   numba kernel (ehl_kernels.fb_newton_dense, FB_NEWTON_KERNEL; _Solver._fb_newton's Python loop is
   the reference). In the trial iterates of a step's first FB_PROJECT_CONTACT_FILL iterations an
-  asperity-contact node's fill fraction is held at theta <= 1. First guess of a time step:
+  asperity-contact node's fill fraction is held at theta <= 1, and at every iteration every other
+  node's too (FB_PROJECT_FILL_BOUND). First guess of a time step:
   the previous state carried with the mean surface travel, its interpenetrating gaps closed
   (_close_gaps); in the Eq. 12 loop first the previous feedback's solution of the same step
   (warm_start, with a Newton budget of at least WARM_MAX_NEWTON iterations). Why the formulation: with the
@@ -82,7 +83,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
 - Start of contact: steady solution (speed continuation if needed), then the roughness faded in
   over ROUGH_RAMP pseudo-steps of the rule time step.
 - Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
-  cell a step); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the load, radii and speeds change).
+  cell a step; rough Fs and asperity fraction are not converged in dt or dx at dx <= 1 um:
+  bench/bench_refine_dt_rough.py); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the load, radii and speeds change).
   options.steps_per_engagement > 0 overrides both. In the Eq. 12 loop a rough feedback keeps the
   previous feedback's grid and time steps (EngagementDiscretization) while amax and max|u| dt / dx stay
   within DISCRETIZATION_MARGIN, so that the loop iterates one discrete map (a rough engagement thus
