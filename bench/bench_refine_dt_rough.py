@@ -1,5 +1,5 @@
 """Time-step and grid refinement of a rough engagement (issue 4). Not a test: prints figures and
-writes docs/results/refine_dt_rough.png. Slow (about 33 min on one core, the other busy): run it by name,
+writes docs/results/refine_dt_rough.png. Slow (about 55 min on one core, the other busy): run it by name,
 
     python -m bench refine_dt_rough
 
@@ -7,7 +7,8 @@ writes docs/results/refine_dt_rough.png. Slow (about 33 min on one core, the oth
 2.2 transits of the whole domain at the rolling speed) so that the last quarter, where the runs are
 compared, is free of the start of contact (the roughness fade-in). Runs: dx = 1 um (N = 519) at the
 rule's time step dt = dx / max|u| and at dt / 2, dt / 4, dt / 8 (ehl.steps_per_engagement); dx = 0.5 um
-(N = 1037) at its rule step and at its dt / 2 and dt / 4. Printed: Fs, cm and the asperity load fraction averaged
+(N = 1037) at its rule step and at its dt / 2 and dt / 4; dx = 0.35 um (N ~1480) at its rule step and
+dt / 2. Printed: Fs, cm and the asperity load fraction averaged
 over each quarter of the window, the observed order of the time-step convergence and its Richardson
 limit (dt -> 0 at the fixed grid).
 
@@ -22,13 +23,20 @@ the bench's window, grids and step counts; docs/results/bench_refine_dt_rough.tx
     dx 0.50 um (N 1037), rule dt 41 ns: Fs  1.54 N, cm 0.5799,        0.01 %
                         dt / 2:         Fs  2.78 N, cm 0.5765,        0.53 %
                         dt / 4:         Fs  5.14 N, cm 0.5688,        1.51 %   (not yet converging in dt)
-So at a fixed grid a finer time step creates asperity contacts and a finer grid removes them; the
-rule (dt proportional to dx) sits between, and neither Fs nor the asperity fraction is converged at
-dx <= 1 um (cm moves 2.3 % from dx 1 to 0.5 um along the rule, 15 % with dt at dx 1 um). The contacts
-are one to a few nodes wide: at dx 1 um, dt / 8 the load they carry oscillates with the period of one
-cell's travel (8 steps). A limited second-order (van Leer) wedge flux, tried outside the code (the
-first-order Jacobian kept), gave more contact, not less: Fs 14.76 N at dx 1 um and 2.07 N at 0.5 um
-(rule dt), 60.1 N at dx 1 um, dt / 4.
+    dx 0.35 um (N ~1480), rule dt 29 ns: Fs  1.52 N, cm 0.5775,        0.00 %
+                        dt / 2:         Fs  1.66 N, cm 0.5767,        0.06 %
+Mean Fs over the last three quarters, rule step / dt / 2: dx 1 um 11.0 / 25.4 N, 0.5 um 1.67 / 4.95 N,
+0.35 um 1.43 / 2.39 N. So the scheme converges, but slowly, and fastest along the rule (dt
+proportional to dx, the faster roughness one cell a step): at a fixed grid a finer time step is
+*less* accurate (it removes the rule's partial cancellation of the spatial error and creates
+asperity contacts), a finer grid removes them. Rough Fs and the asperity fraction are far from
+converged at the default dx <= 1 um (Fs 3-8x the fine-grid value here); dx <= 0.5 um at the rule
+step is within ~17 % (last three quarters, against dx 0.35 um). cm is robust: 0.5938 (dx 1 um),
+0.5799 (0.5 um), 0.5775 (0.35 um) in the last quarter, 2.8 % in all. The contacts are one to a few
+nodes wide: at dx 1 um, dt / 8 the load they carry oscillates with the period of one cell's travel
+(8 steps). A limited second-order (van Leer) wedge flux, tried outside the code (the first-order
+Jacobian kept), gave more contact, not less: Fs 14.76 N at dx 1 um and 2.07 N at 0.5 um (rule dt),
+60.1 N at dx 1 um, dt / 4.
 """
 from __future__ import annotations
 
@@ -63,7 +71,7 @@ def _quarters(r, T):
 
 
 def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float = 0.66e-6, rule_steps: int = 1500,
-         dt_divisions=(1, 2, 4, 8), fine_divisions=(1, 2, 4)):
+         dt_divisions=(1, 2, 4, 8), fine_divisions=(1, 2, 4), finest_divisions=(1, 2)):
     cfg = Config()
     lub, gear = cfg.lubricant_state(), cfg.gear
     rough = Roughness.from_rq(rq_m)
@@ -77,7 +85,7 @@ def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float = 0.66e
     print(f"window s = {kin.engagement_position[0]:.3f} .. {kin.engagement_position[-1]:.3f}, {T * 1e6:.1f} us = {T * ur / span:.2f} domain transits "
           f"at the rolling speed {ur:.2f} m/s; compared on the last quarter", flush=True)
     runs = []
-    for max_dx, divisions in ((1e-6, dt_divisions), (0.5e-6, fine_divisions)):
+    for max_dx, divisions in ((1e-6, dt_divisions), (0.5e-6, fine_divisions), (0.35e-6, finest_divisions)):
         for div in divisions:
             n_rule = int(math.ceil(T * umax / (probe.dx_m * max_dx / 1e-6)))
             opts = EHLOptions(grid_points=64, max_dx_m=max_dx, steps_per_engagement=0 if div == 1 else n_rule * div)
