@@ -407,3 +407,15 @@ def test_anderson_loop_reaches_the_plain_loops_point(solved):
     assert r.converged and r.residual < 1e-5
     # both are within 1e-5 of the fixed point in Eq. 12's measure (as the relaxation test)
     assert mesh_force_residual(r.dynamics.mesh_force_n, plain.dynamics.mesh_force_n) < 3e-5
+
+
+def test_solve_cli_says_when_a_rough_result_is_not_grid_converged(capsys):
+    # the engagement's resolution caveat (ehl.ROUGH_CONVERGED_DX_M) reaches the user of `tribodyn solve`
+    # on stderr, naming the grid's dx; one feedback only (not converged: exit 3), the note is the point
+    from tribodyn.cli import main as cli_main
+    sets = [f"{k}={v}" for k, v in SMALL.items()] + ["coupling.max_iterations=1"]
+    rc = cli_main(["solve", "--mesh-frequency", "3000", "--rq", "0.66", "--json"] + [a for s in sets for a in ("--set", s)])
+    err = capsys.readouterr().err
+    assert rc == 3
+    notes = [ln for ln in err.splitlines() if ln.startswith("tribodyn solve: note:")]
+    assert len(notes) == 1 and "not grid-converged" in notes[0] and "dx = " in notes[0], err[-2000:]

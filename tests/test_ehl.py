@@ -937,6 +937,20 @@ def test_warm_start_budget_follows_the_cold_steps_between_its_floor_and_cap(monk
     assert seen[-1].cold_iterations >= seen[-1].cold_steps
 
 
+def test_a_rough_engagement_on_a_grid_coarser_than_the_converged_dx_says_so():
+    # rough Fs is not grid-converged above ROUGH_CONVERGED_DX_M (bench refine_dt_rough): the result says
+    # so, naming its dx; at that dx it does not, and a smooth engagement never does
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.3004), points=5)
+    rough = Roughness.from_rq(0.66e-6)
+    coarse = ehl.solve_engagement(kin, LUB90, rough, GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6))
+    said = [n for n in coarse.notes if "not grid-converged" in n]
+    assert len(said) == 1 and f"dx = {coarse.dx_m * 1e6:.3g} um" in said[0], coarse.notes
+    fine = ehl.solve_engagement(kin, LUB90, rough, GEAR, EHLOptions(grid_points=64, max_dx_m=ehl.ROUGH_CONVERGED_DX_M))
+    assert fine.dx_m <= ehl.ROUGH_CONVERGED_DX_M and not any("grid-converged" in n for n in fine.notes), fine.notes
+    smooth = ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, small_opts(steps_per_engagement=2))
+    assert not any("grid-converged" in n for n in smooth.notes)
+
+
 def test_the_next_feedback_keeps_the_grid_and_time_steps_while_they_fit():
     # chosen afresh, the rule's step count ceil(T max|u| / dx) and the domain (amax of the peak load)
     # moved with every feedback's dynamics (1137 <-> 1138 steps at 2900 Hz Rq 0.66 um), so the loop's

@@ -21,8 +21,13 @@ def run(args):
             print("tribodyn solve: error: the coupled solver is not available yet (it lands with the coupling "
                   "issue); use --uncoupled", file=sys.stderr)
             return 2
-        summary = solve_coupled(cfg, progress=_iteration_report(sys.stderr),
-                                ehl_progress=_step_bar(sys.stderr)).summary()
+        result = solve_coupled(cfg, progress=_iteration_report(sys.stderr), ehl_progress=_step_bar(sys.stderr))
+        summary = result.summary()
+        # the resolution caveat of rough engagements (ehl.ROUGH_CONVERGED_DX_M), once, on stderr
+        last = result.engagement_log[-1]["notes"] if result.engagement_log else []
+        for note in last:
+            if "not grid-converged" in note:
+                print(f"tribodyn solve: note: {note}", file=sys.stderr)
     if args.json:
         emit_json(summary)
     else:
