@@ -37,10 +37,14 @@ nodes wide: at dx 1 um, dt / 8 the load they carry oscillates with the period of
 (8 steps). A limited second-order (van Leer) wedge flux, tried outside the code (the first-order
 Jacobian kept), gave more contact, not less: Fs 14.76 N at dx 1 um and 2.07 N at 0.5 um (rule dt),
 60.1 N at dx 1 um, dt / 4.
+Rq 0.3 um, the same window (TRIBODYN_BENCH_RQ=0.3), rule step, last three quarters: Fs 2.13, 1.84,
+1.99 N at dx 1 um; 2.08, 1.77, 1.95 N at 0.5 um; 2.08, 1.77, 1.95 N at 0.35 um (cm q4 0.7591, 0.7443,
+0.7449; no asperity contact): converged at dx 1 um within 4 %; dx 1 um, dt / 2 gives q3 2.81 N.
 """
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 
@@ -70,8 +74,10 @@ def _quarters(r, T):
     return np.array(out)          # (quarter, [Fs N, cm N s/m, asperity %])
 
 
-def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float = 0.66e-6, rule_steps: int = 1500,
+def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float | None = None, rule_steps: int = 1500,
          dt_divisions=(1, 2, 4, 8), fine_divisions=(1, 2, 4), finest_divisions=(1, 2)):
+    if rq_m is None:
+        rq_m = float(os.environ.get("TRIBODYN_BENCH_RQ", "0.66")) * 1e-6
     cfg = Config()
     lub, gear = cfg.lubricant_state(), cfg.gear
     rough = Roughness.from_rq(rq_m)
@@ -110,10 +116,10 @@ def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float = 0.66e
             lim = c + (c - b) / (2 ** order - 1) if np.isfinite(order) and order > 0 else float("nan")
             print(f"dx 1 um, last quarter, {name}: observed order in dt {order:.2f}, Richardson limit dt -> 0 {lim:.4g} "
                   f"(rule step {coarse[0][j]:.4g})")
-    _plot([(label, r.time_s - r.time_s[0], r.sliding_friction_n, r.asperity_load_fraction) for label, _, _, r, _ in runs], T)
+    _plot([(label, r.time_s - r.time_s[0], r.sliding_friction_n, r.asperity_load_fraction) for label, _, _, r, _ in runs], T, rq_m)
 
 
-def _plot(series, T):
+def _plot(series, T, rq_m=0.66e-6):
     """series: (label, time in the window [s], Fs [N], asperity load fraction) per run."""
     try:
         import matplotlib
@@ -133,11 +139,12 @@ def _plot(series, T):
     ax[1].set_ylabel("asperity load fraction [%]")
     ax[1].set_xlabel("time in the window [us]")
     ax[0].legend(fontsize=7, ncol=2)
-    ax[0].set_title("Rq 0.66 um, 3000 Hz, 90 C: time-step refinement at fixed grids (first-order squeeze and wedge)")
+    ax[0].set_title(f"Rq {rq_m * 1e6:g} um, 3000 Hz, 90 C: time-step refinement at fixed grids (first-order squeeze and wedge)")
     fig.tight_layout()
     OUT.mkdir(parents=True, exist_ok=True)
-    fig.savefig(OUT / "refine_dt_rough.png", dpi=120)
-    print(f"wrote {OUT / 'refine_dt_rough.png'}")
+    name = "refine_dt_rough.png" if abs(rq_m - 0.66e-6) < 1e-12 else f"refine_dt_rough_rq{rq_m * 1e6:g}.png"
+    fig.savefig(OUT / name, dpi=120)
+    print(f"wrote {OUT / name}")
 
 
 if __name__ == "__main__":

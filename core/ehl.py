@@ -198,9 +198,9 @@ WARM_MAX_NEWTON = 12             # Newton iterations allowed from a warm-start g
 # Rq 0.3 53681 / 52414. At N = 1024 cold steps take ~11: the budget stays 12.
 WARM_MAX_NEWTON_CAP = 40
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
-# Above this dx rough Fs and the asperity load fraction are not grid-converged (bench refine_dt_rough,
-# 3000 Hz Rq 0.66 um: at dx 1 um Fs is 3-8x the dx 0.35 um value, at 0.5 um within ~17 %; cm within 3 %):
-# a rough engagement on a coarser grid says so in its notes
+# Above this dx rough Fs and the asperity load fraction may not be grid-converged (bench refine_dt_rough,
+# 3000 Hz, against dx 0.35 um: Rq 0.66 um at dx 1 um Fs 3-8x, at 0.5 um within ~17 %, cm within 3 %;
+# Rq 0.3 um at dx 1 um Fs within 4 %, cm 2 %): a rough engagement on a coarser grid says so in its notes
 ROUGH_CONVERGED_DX_M = 0.5e-6
 
 
@@ -1666,9 +1666,10 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     grid = Grid(amax, n, ep)
     lb = _Lub.of(lub)
     if is_rough and grid.dx > ROUGH_CONVERGED_DX_M * (1.0 + 1e-9):
-        notes.append(f"rough surfaces at dx = {grid.dx * 1e6:.3g} um: Fs and the asperity load fraction are not "
-                     f"grid-converged above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (at 1 um, 3-8x the fine-grid Fs; cm "
-                     "within 3 %; python -m bench refine_dt_rough); set ehl.max_dx_m to refine")
+        notes.append(f"rough surfaces at dx = {grid.dx * 1e6:.3g} um: Fs and the asperity load fraction may be "
+                     f"not grid-converged above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (3000 Hz, dx 1 um: Rq 0.66 um "
+                     "3-8x the fine-grid Fs, Rq 0.3 um within 4 %; cm within 3 %; python -m bench refine_dt_rough); "
+                     "set ehl.max_dx_m to refine")
     complementarity = options.complementarity
     if complementarity == "auto":
         complementarity = "fischer_burmeister" if is_rough else "active_set"
