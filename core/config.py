@@ -279,6 +279,9 @@ class EHLOptions:
     max_dx_m: float = 1.0e-6              # roughness traces resolved (dx <= 1 um by default when rough)
     friction_form: str = "paper"          # "paper": eta*/h Couette (Eq. 7-8, defines cm); "eyring": tau0 asinh
     steps_per_engagement: int = 0         # 0: rule-based (roughness advected one cell a step)
+    # rough time-step rule: the faster roughness moves this many cells a step (dt = c dx / max|u|); 1 is
+    # the stated rule, 2-4 was more accurate at Rq 0.66 um (bench refine_dt_rough) and is 2-4x cheaper
+    rough_cells_per_step: float = 1.0
     # Newton steps: "dense" LU, "krylov" (banded-preconditioned GMRES), "reuse" (rough: the last dense LU
     # preconditions GMRES), "auto" by N and the complementarity (core/ehl.py)
     linear_solver: str = "auto"
@@ -292,6 +295,7 @@ class EHLOptions:
         check_range("ehl.max_dx_m", self.max_dx_m, 1e-8, 1e-4, unit="m")
         check_choice("ehl.friction_form", self.friction_form, ("paper", "eyring"))
         check_int("ehl.steps_per_engagement", self.steps_per_engagement, 0, 10**6)
+        check_range("ehl.rough_cells_per_step", self.rough_cells_per_step, 0.25, 8.0)
         check_choice("ehl.linear_solver", self.linear_solver, ("auto", "dense", "krylov", "reuse"))
         check_choice("ehl.complementarity", self.complementarity, ("auto", "active_set", "fischer_burmeister"))
 

@@ -82,8 +82,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   the film never falls below h_c (tests/test_ehl.py, `python -m bench sensitivity`).
 - Start of contact: steady solution (speed continuation if needed), then the roughness faded in
   over ROUGH_RAMP pseudo-steps of the rule time step.
-- Time step rule: rough surfaces: dt = dx / max(|u1|, |u2|) (the faster roughness moves at most one
-  cell a step; rough Fs and asperity fraction are not converged in dt or dx at dx <= 1 um:
+- Time step rule: rough surfaces: dt = c dx / max(|u1|, |u2|), c = options.rough_cells_per_step (1 by
+  default: the faster roughness moves at most one cell a step; 2-4 was more accurate at Rq 0.66 um; rough Fs and asperity fraction are not converged in dt or dx at dx <= 1 um:
   bench/bench_refine_dt_rough.py); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the load, radii and speeds change).
   options.steps_per_engagement > 0 overrides both. In the Eq. 12 loop a rough feedback keeps the
   previous feedback's grid and time steps (EngagementDiscretization) while amax and max|u| dt / dx stay
@@ -1372,7 +1372,7 @@ class EngagementDiscretization:
     t_start_s: float
     t_end_s: float
     rough: bool
-    options_key: tuple       # (grid_points, max_dx_m, steps_per_engagement) of the EHLOptions that chose it
+    options_key: tuple       # (grid_points, max_dx_m, steps_per_engagement, rough_cells_per_step) of the EHLOptions that chose it
 
 
 @dataclass(frozen=True)
@@ -1548,7 +1548,7 @@ def _time_grid(kin: PairKinematics, dx: float, rough: bool, options: EHLOptions,
         n = options.steps_per_engagement
     elif rough:
         umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
-        n = max(1, int(math.ceil(T * umax / dx)))
+        n = max(1, int(math.ceil(T * umax / (dx * options.rough_cells_per_step))))
     else:
         n = max(4, int(math.ceil(T * kin.mesh_frequency_hz * SMOOTH_STEPS_PER_PERIOD)))
     return t0 + np.linspace(0.0, T, n + 1)
@@ -1561,7 +1561,7 @@ def _travel(u, t):
 
 def options_key(options: EHLOptions) -> tuple:
     """The EHLOptions fields that choose an EngagementDiscretization (its options_key)."""
-    return (options.grid_points, options.max_dx_m, options.steps_per_engagement)
+    return (options.grid_points, options.max_dx_m, options.steps_per_engagement, options.rough_cells_per_step)
 
 
 def _discretization_fits(d: EngagementDiscretization | None, kin: PairKinematics, rough: bool, amax: float,
@@ -1582,7 +1582,7 @@ def _discretization_fits(d: EngagementDiscretization | None, kin: PairKinematics
     dx = 4.0 * d.amax_m / (d.grid_points - 1)
     umax = float(max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max()))
     travel = umax * (t1 - t0) / d.steps / dx
-    if travel > 1.0 + DISCRETIZATION_MARGIN:
+    if travel > options.rough_cells_per_step * (1.0 + DISCRETIZATION_MARGIN):
         return False, f"the roughness would move {travel:.3f} cells a step"
     return True, ""
 

@@ -937,6 +937,26 @@ def test_warm_start_budget_follows_the_cold_steps_between_its_floor_and_cap(monk
     assert seen[-1].cold_iterations >= seen[-1].cold_steps
 
 
+def test_rough_cells_per_step_scales_the_rule_time_step():
+    # dt = c dx / max|u| (ehl.rough_cells_per_step): c = 2 halves the rule's step count, the roughness
+    # moves 2 cells a step, and a kept discretisation keeps it; out of range is refused by name
+    kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
+    rough = Roughness.from_rq(0.3e-6)
+    one = ehl.solve_engagement(kin, LUB90, rough, GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6))
+    two = ehl.solve_engagement(kin, LUB90, rough, GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6, rough_cells_per_step=2.0))
+    umax = max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max())
+    assert umax * one.dt_s / one.dx_m == pytest.approx(1.0, abs=0.05)
+    assert umax * two.dt_s / two.dx_m == pytest.approx(2.0, abs=0.1)
+    assert abs(2 * (two.time_s.shape[0] - 1) - (one.time_s.shape[0] - 1)) <= 2
+    assert np.max(np.abs(two.load_balance_error[two.in_contact])) < 1e-6
+    nxt = dataclasses.replace(kin, load_n=kin.load_n * 1.03)
+    kept = ehl.solve_engagement(nxt, LUB90, rough, GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6, rough_cells_per_step=2.0),
+                                discretization=two.discretization)
+    assert np.array_equal(kept.time_s, two.time_s) and any("kept" in n for n in kept.notes)
+    with pytest.raises(InputError, match="ehl.rough_cells_per_step"):
+        EHLOptions(rough_cells_per_step=16.0)
+
+
 def test_a_rough_engagement_on_a_grid_coarser_than_the_converged_dx_says_so():
     # rough Fs is not grid-converged above ROUGH_CONVERGED_DX_M (bench refine_dt_rough): the result says
     # so, naming its dx; at that dx it does not, and a smooth engagement never does
