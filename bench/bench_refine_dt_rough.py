@@ -25,6 +25,18 @@ the bench's window, grids and step counts; docs/results/bench_refine_dt_rough.tx
                         dt / 4:         Fs  5.14 N, cm 0.5688,        1.51 %   (not yet converging in dt)
     dx 0.35 um (N ~1480), rule dt 29 ns: Fs  1.52 N, cm 0.5775,        0.00 %
                         dt / 2:         Fs  1.66 N, cm 0.5767,        0.06 %
+Larger steps (ehl.rough_cells_per_step > 1, the roughness 2 or 4 cells a step), Fs in quarters 2, 3, 4:
+    dx 1.00 um, rule:     9.93, 18.21, 4.96 N
+                dt x 2:   2.55,  3.50, 1.84 N (cm q4 0.5939)
+                dt x 4:   2.14,  2.34, 1.61 N (cm q4 0.5863)
+    dx 0.50 um, dt x 2:   1.47,  1.28, 1.52 N (cm q4 0.5772)
+    dx 0.35 um, rule:     1.46,  1.32, 1.52 N (cm q4 0.5775)
+At the pitch window (TRIBODYN_BENCH_CENTRE=0.95, s = 0.77-1.13, N 746 / 1490), quarters 2, 3, 4:
+    Fs: dx 1 um rule 0.14, -2.53, -6.59; dt x 2 0.11, -1.60, -2.30; dt x 4 0.19, -1.57, -1.36 N;
+        dx 0.5 um rule -0.73, -1.36, -1.19; dt x 2 -0.72, -1.34, -1.18 N
+    cm q2 (the pitch-point peak): dx 1 um 13.86 (rule), 11.84 (x 2), 10.70 (x 4); dx 0.5 um 12.60, 11.07 N s/m
+So a larger step helps Fs (the spurious contacts) but lowers the pitch-point cm (-6 % at x 2 against
+dx 0.5 um's rule, -15 % at x 4): the default stays at the stated rule, c = 1.
 Mean Fs over the last three quarters, rule step / dt / 2: dx 1 um 11.0 / 25.4 N, 0.5 um 1.67 / 4.95 N,
 0.35 um 1.43 / 2.39 N. So the scheme converges, but slowly, and fastest along the rule (dt
 proportional to dx, the faster roughness one cell a step): at a fixed grid a finer time step is
@@ -74,8 +86,12 @@ def _quarters(r, T):
     return np.array(out)          # (quarter, [Fs N, cm N s/m, asperity %])
 
 
-def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float | None = None, rule_steps: int = 1500,
-         dt_divisions=(1, 2, 4, 8), fine_divisions=(1, 2, 4), finest_divisions=(1, 2)):
+def main(frequency_hz: float = 3000.0, centre: float | None = None, rq_m: float | None = None, rule_steps: int = 1500,
+         dt_divisions=(0.25, 0.5, 1, 2, 4, 8), fine_divisions=(0.5, 1, 2, 4), finest_divisions=(1, 2)):
+    """dt_divisions: the rule step divided by these (0.5: twice the rule step) at dx 1 um; fine_: at 0.5 um;
+    finest_: at 0.35 um."""
+    if centre is None:
+        centre = float(os.environ.get("TRIBODYN_BENCH_CENTRE", "0.35"))
     if rq_m is None:
         rq_m = float(os.environ.get("TRIBODYN_BENCH_RQ", "0.66")) * 1e-6
     cfg = Config()
@@ -94,11 +110,12 @@ def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float | None 
     for max_dx, divisions in ((1e-6, dt_divisions), (0.5e-6, fine_divisions), (0.35e-6, finest_divisions)):
         for div in divisions:
             n_rule = int(math.ceil(T * umax / (probe.dx_m * max_dx / 1e-6)))
-            opts = EHLOptions(grid_points=64, max_dx_m=max_dx, steps_per_engagement=0 if div == 1 else n_rule * div)
+            opts = EHLOptions(grid_points=64, max_dx_m=max_dx,
+                              steps_per_engagement=0 if div == 1 else max(2, int(n_rule * div)))
             t0 = time.perf_counter()
             r = ehl.solve_engagement(kin, lub, rough, gear, opts)
             q = _quarters(r, T)
-            label = f"dx {r.dx_m * 1e6:.2f} um, dt / {div}"
+            label = f"dx {r.dx_m * 1e6:.2f} um, " + (f"dt / {div:g}" if div >= 1 else f"dt x {1 / div:g}")
             print(f"  {label}: N = {r.grid_points}, dt = {r.dt_s * 1e9:.2f} ns, {len(r.time_s)} steps, "
                   f"{time.perf_counter() - t0:.0f} s, Newton iterations a step {r.newton_iterations.mean():.1f}", flush=True)
             runs.append((label, max_dx, div, r, q))
@@ -108,7 +125,7 @@ def main(frequency_hz: float = 3000.0, centre: float = 0.35, rq_m: float | None 
         print(f"{label:24s} {r.grid_points:5d} {r.dt_s * 1e9:8.2f} " + " ".join(f"{v:7.2f}" for v in q[:, 0])
               + f" {q[3, 1]:7.4f} {q[3, 2]:8.2f}")
     # dt -> 0 at the coarse grid: observed order from the last three and the Richardson limit
-    coarse = [q[3] for _, mdx, _, _, q in runs if mdx == 1e-6]
+    coarse = [q[3] for _, mdx, div, _, q in runs if mdx == 1e-6 and div >= 1]
     if len(coarse) >= 3:
         for j, name in enumerate(("Fs [N]", "cm [N s/m]", "asperity [%]")):
             a, b, c = coarse[-3][j], coarse[-2][j], coarse[-1][j]
