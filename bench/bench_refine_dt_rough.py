@@ -34,9 +34,12 @@ Larger steps (ehl.rough_cells_per_step > 1, the roughness 2 or 4 cells a step), 
 At the pitch window (TRIBODYN_BENCH_CENTRE=0.95, s = 0.77-1.13, N 746 / 1490), quarters 2, 3, 4:
     Fs: dx 1 um rule 0.14, -2.53, -6.59; dt x 2 0.11, -1.60, -2.30; dt x 4 0.19, -1.57, -1.36 N;
         dx 0.5 um rule -0.73, -1.36, -1.19; dt x 2 -0.72, -1.34, -1.18 N
-    cm q2 (the pitch-point peak): dx 1 um 13.86 (rule), 11.84 (x 2), 10.70 (x 4); dx 0.5 um 12.60, 11.07 N s/m
-So a larger step helps Fs (the spurious contacts) but lowers the pitch-point cm (-6 % at x 2 against
-dx 0.5 um's rule, -15 % at x 4): the default stays at the stated rule, c = 1.
+        dx 0.35 um (N 2128) rule -0.72, -1.34, -1.18; dt x 2 -0.70, -1.33, -1.18 N
+    cm q2 (the pitch-point peak): dx 1 um 13.86 (rule), 11.84 (x 2), 10.70 (x 4); dx 0.5 um 12.60, 11.07;
+        dx 0.35 um 11.95, 10.77 N s/m: both paths fall with dx towards ~10-10.5
+So a larger step helps Fs (the spurious contacts) and moves the pitch-point cm towards the fine-grid
+trend too; the default stays at the stated rule, c = 1, until the reduced grid and other operating
+points have been checked with c = 2-4.
 Mean Fs over the last three quarters, rule step / dt / 2: dx 1 um 11.0 / 25.4 N, 0.5 um 1.67 / 4.95 N,
 0.35 um 1.43 / 2.39 N. So the scheme converges, but slowly, and fastest along the rule (dt
 proportional to dx, the faster roughness one cell a step): at a fixed grid a finer time step is
