@@ -159,7 +159,7 @@ def _plot(series, T, rq_m=0.66e-6):
     ax[1].set_ylabel("asperity load fraction [%]")
     ax[1].set_xlabel("time in the window [us]")
     ax[0].legend(fontsize=7, ncol=2)
-    ax[0].set_title(f"Rq {rq_m * 1e6:g} um, 3000 Hz, 90 C: time-step refinement at fixed grids (first-order squeeze and wedge)")
+    ax[0].set_title(f"Rq {rq_m * 1e6:g} um, 3000 Hz, 90 C: time step (dt / k finer, dt x k coarser) and grid")
     fig.tight_layout()
     OUT.mkdir(parents=True, exist_ok=True)
     name = "refine_dt_rough.png" if abs(rq_m - 0.66e-6) < 1e-12 else f"refine_dt_rough_rq{rq_m * 1e6:g}.png"
