@@ -24,9 +24,10 @@ def run(args):
         result = solve_coupled(cfg, progress=_iteration_report(sys.stderr), ehl_progress=_step_bar(sys.stderr))
         summary = result.summary()
         # the resolution caveat of rough engagements (ehl.ROUGH_CONVERGED_DX_M), once, on stderr
+        from tribodyn.core.ehl import ROUGH_RESOLUTION_MARK
         last = result.engagement_log[-1]["notes"] if result.engagement_log else []
         for note in last:
-            if "not grid-converged" in note:
+            if ROUGH_RESOLUTION_MARK in note:
                 print(f"tribodyn solve: note: {note}", file=sys.stderr)
     if args.json:
         emit_json(summary)
