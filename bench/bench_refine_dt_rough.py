@@ -113,7 +113,7 @@ def main(frequency_hz: float = 3000.0, centre: float | None = None, rq_m: float 
     for max_dx, divisions in ((1e-6, dt_divisions), (0.5e-6, fine_divisions), (0.35e-6, finest_divisions)):
         for div in divisions:
             n_rule = int(math.ceil(T * umax / (probe.dx_m * max_dx / 1e-6)))
-            opts = EHLOptions(grid_points=64, max_dx_m=max_dx,
+            opts = EHLOptions(grid_points=64, max_dx_m=max_dx, rough_cells_per_step=1.0,     # "rule": c = 1 here
                               steps_per_engagement=0 if div == 1 else max(2, int(n_rule * div)))
             t0 = time.perf_counter()
             r = ehl.solve_engagement(kin, lub, rough, gear, opts)

@@ -36,7 +36,9 @@ def main(levels=(2e-6, 1e-6, 0.5e-6), window=(0.30, 0.40), rq_m=0.3e-6):
     runs = []
     for mdx in levels:
         t0 = time.perf_counter()
-        r = ehl.solve_engagement(kin, lub, Roughness.from_rq(rq_m), gear, EHLOptions(grid_points=64, max_dx_m=mdx))
+        # c = 1, the step of the numbers above (the default is 2 since session 16)
+        r = ehl.solve_engagement(kin, lub, Roughness.from_rq(rq_m), gear,
+                                 EHLOptions(grid_points=64, max_dx_m=mdx, rough_cells_per_step=1.0))
         runs.append(r)
         print(f"max_dx {mdx * 1e6:g} um: N = {r.grid_points}, dt = {r.dt_s * 1e9:.1f} ns, {len(r.time_s)} steps, "
               f"{time.perf_counter() - t0:.0f} s, Newton iterations a step {r.newton_iterations.mean():.1f}, "

@@ -52,7 +52,7 @@ from tribodyn.core import ehl
 from tribodyn.core.config import load_config
 from tribodyn.core.coupling import dynamics_step
 
-REDUCED = {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
+REDUCED = {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64, "ehl.rough_cells_per_step": 1.0,
            "roughness.kind": "synthetic", "roughness.rq_m": 0.3e-6, "operating.temperature_c": 90.0}
 FIELDS = ("sliding_friction_n", "mesh_damping_ns_per_m", "p_max_pa")
 

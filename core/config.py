@@ -278,10 +278,12 @@ class EHLOptions:
     grid_points: int = 1024               # uniform grid on -2.5 amax <= x <= 1.5 amax
     max_dx_m: float = 1.0e-6              # roughness traces resolved (dx <= 1 um by default when rough)
     friction_form: str = "paper"          # "paper": eta*/h Couette (Eq. 7-8, defines cm); "eyring": tau0 asinh
-    steps_per_engagement: int = 0         # 0: rule-based (roughness advected one cell a step)
-    # rough time-step rule: the faster roughness moves this many cells a step (dt = c dx / max|u|); 1 is
-    # the stated rule, 2-4 was more accurate at Rq 0.66 um (bench refine_dt_rough) and is 2-4x cheaper
-    rough_cells_per_step: float = 1.0
+    steps_per_engagement: int = 0         # 0: rule-based (rough: rough_cells_per_step cells a step)
+    # rough time-step rule: the faster roughness moves this many cells a step (dt = c dx / max|u|). 2: at
+    # dx 1 um, Rq 0.66 um, 1450-3000 Hz, Fs 1.2-4.4x the dx 0.35 um value against 3-21x with c = 1, the
+    # pitch-point cm closer too, 1.6x cheaper; 4 was closer still but moves the roughness 4 um a step
+    # against its 10 um correlation length (bench refine_dt_rough; README Known limits)
+    rough_cells_per_step: float = 2.0
     # Newton steps: "dense" LU, "krylov" (banded-preconditioned GMRES), "reuse" (rough: the last dense LU
     # preconditions GMRES), "auto" by N and the complementarity (core/ehl.py)
     linear_solver: str = "auto"

@@ -82,9 +82,10 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   the film never falls below h_c (tests/test_ehl.py, `python -m bench sensitivity`).
 - Start of contact: steady solution (speed continuation if needed), then the roughness faded in
   over ROUGH_RAMP pseudo-steps of the rule time step.
-- Time step rule: rough surfaces: dt = c dx / max(|u1|, |u2|), c = options.rough_cells_per_step (1 by
-  default: the faster roughness moves at most one cell a step; 2-4 was more accurate at Rq 0.66 um;
-  rough Fs and asperity fraction are not converged in dt or dx at dx <= 1 um:
+- Time step rule: rough surfaces: dt = c dx / max(|u1|, |u2|), c = options.rough_cells_per_step (2 by
+  default: the faster roughness moves at most two cells a step; at a fixed grid a finer step creates
+  grid-scale asperity contacts, and c = 2 was closer to the fine grids than c = 1 at Rq 0.66 um,
+  1450-3000 Hz; rough Fs and asperity fraction are not converged in dt or dx at dx <= 1 um:
   bench/bench_refine_dt_rough.py); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the
   load, radii and speeds change).
   options.steps_per_engagement > 0 overrides both. In the Eq. 12 loop a rough feedback keeps the
@@ -201,8 +202,9 @@ WARM_MAX_NEWTON = 12             # Newton iterations allowed from a warm-start g
 WARM_MAX_NEWTON_CAP = 40
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
 # Above this dx rough Fs and the asperity load fraction may not be grid-converged (bench refine_dt_rough,
-# 3000 Hz, against dx 0.35 um: Rq 0.66 um at dx 1 um Fs 3-8x, at 0.5 um within ~17 %, cm within 3 %;
-# Rq 0.3 um at dx 1 um Fs within 4 %, cm 2 %): a rough engagement on a coarser grid says so in its notes
+# 1450-3000 Hz, against dx 0.35 um: Rq 0.66 um at dx 1 um Fs 1.2-4.4x with the default 2 cells a step,
+# 3-21x with 1; at 0.5 um within ~17 %; cm within 3 %; Rq 0.3 um at dx 1 um Fs within 4 %, cm 2 %):
+# a rough engagement on a coarser grid says so in its notes
 ROUGH_CONVERGED_DX_M = 0.5e-6
 ROUGH_RESOLUTION_MARK = "not grid-converged"   # in that note: what callers (tribodyn solve) look for
 
@@ -1670,8 +1672,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     lb = _Lub.of(lub)
     if is_rough and grid.dx > ROUGH_CONVERGED_DX_M * (1.0 + 1e-9):
         notes.append(f"rough surfaces at dx = {grid.dx * 1e6:.3g} um: Fs and the asperity load fraction may be "
-                     f"{ROUGH_RESOLUTION_MARK} above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (3000 Hz, dx 1 um: Rq 0.66 um "
-                     "3-8x the fine-grid Fs, Rq 0.3 um within 4 %; cm within 3 %; python -m bench refine_dt_rough); "
+                     f"{ROUGH_RESOLUTION_MARK} above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (1450-3000 Hz, dx 1 um: Rq 0.66 um "
+                     "1.2-4.4x the fine-grid Fs at 2 cells a step, 3-21x at 1, Rq 0.3 um within 4 %; cm within 3 %; "
+                     "python -m bench refine_dt_rough); "
                      "set ehl.max_dx_m to refine")
     complementarity = options.complementarity
     if complementarity == "auto":

@@ -15,7 +15,10 @@ from tribodyn.core.study import BLAS_THREAD_VARIABLES, coupled_point, coupled_sw
 # Reduced grid: 64 mesh positions, 128 EHL nodes; the benchmark and `tribodyn report` run finer
 # grids through the same functions. Rough coupled points keep the EHL time step rule
 # dt = dx / max|u| (~930-1170 steps an engagement here) and allow at most 5 EHL feedbacks (ROUGH).
-SMALL = {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64}
+# ehl.rough_cells_per_step 1 (the default is 2): on these 8 um cells 2 cells a step would move the
+# roughness 16 um a step, past its 10 um correlation length; measured with 2 (session 16): Fbx rms at
+# 1700 Hz Rq 0.3 407 N against 188, 1700 Hz Rq 0.66 not converged in 8 feedbacks (1.2e-5)
+SMALL = {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64, "ehl.rough_cells_per_step": 1.0}
 
 
 def small(f_hz=3000.0, rq_um=0.0, t_c=90.0, **extra):

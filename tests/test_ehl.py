@@ -405,13 +405,15 @@ def test_bad_inputs_raise_input_error():
 # roughness and temperature (short engagement windows in double contact, with sliding)
 
 WINDOW = (0.30, 0.305)
+# The rough windows below run on 3 um cells at one cell a step (rough_cells_per_step 1, not the
+# default 2): the Newton counts and sizes their comments quote were measured so
+WINDOW_OPTS = EHLOptions(grid_points=256, max_dx_m=3e-6, rough_cells_per_step=1.0)
 
 
 def window_run(lub, rq_m, window=WINDOW, load_scale=1.0, snapshots=0):
     kin = ehl.example_kinematics(3000.0, window=window, points=11)
     kin = dataclasses.replace(kin, load_n=kin.load_n * load_scale)
-    return ehl.solve_engagement(kin, lub, Roughness.from_rq(rq_m), GEAR, EHLOptions(grid_points=256, max_dx_m=3e-6),
-                                snapshots=snapshots)
+    return ehl.solve_engagement(kin, lub, Roughness.from_rq(rq_m), GEAR, WINDOW_OPTS, snapshots=snapshots)
 
 
 @pytest.fixture(scope="module")
@@ -428,8 +430,8 @@ def test_rough_steps_follow_the_rule_and_balance_the_load(rough_runs):
     r = rough_runs[("90", 0.3)]
     kin = ehl.example_kinematics(3000.0, window=WINDOW, points=11)
     umax = max(kin.u1_m_s.max(), kin.u2_m_s.max())
-    # rule: the faster roughness advances at most one cell a step
-    assert r.dt_s * umax <= r.dx_m * (1 + 1e-9)
+    # rule: the faster roughness advances at most rough_cells_per_step cells a step (default 2)
+    assert r.dt_s * umax <= EHLOptions().rough_cells_per_step * r.dx_m * (1 + 1e-9)
     assert np.max(r.load_balance_error) < 1e-6
     assert r.dx_m <= 3e-6
 
@@ -942,7 +944,7 @@ def test_rough_cells_per_step_scales_the_rule_time_step():
     # moves 2 cells a step, and a kept discretisation keeps it; out of range is refused by name
     kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
     rough = Roughness.from_rq(0.3e-6)
-    one = ehl.solve_engagement(kin, LUB90, rough, GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6))
+    one = ehl.solve_engagement(kin, LUB90, rough, GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6, rough_cells_per_step=1.0))
     two = ehl.solve_engagement(kin, LUB90, rough, GEAR, EHLOptions(grid_points=128, max_dx_m=8e-6, rough_cells_per_step=2.0))
     umax = max(np.abs(kin.u1_m_s).max(), np.abs(kin.u2_m_s).max())
     assert umax * one.dt_s / one.dx_m == pytest.approx(1.0, abs=0.05)
@@ -1024,6 +1026,6 @@ def test_an_engagement_is_causal_in_the_surface_speeds():
                              discretization=a.discretization)
     early = b.engagement_position < 0.307     # the speeds are interpolated between kinematics points
     later = b.engagement_position > 0.3088
-    assert early.sum() > 5 and later.sum() > 2
+    assert early.sum() > 5 and later.sum() >= 2       # the default rough step (2 cells): 11 steps here
     assert np.array_equal(a.sliding_friction_n[early], b.sliding_friction_n[early])
     assert not np.array_equal(a.sliding_friction_n[later], b.sliding_friction_n[later])

@@ -54,8 +54,9 @@ PLANS = {
     # Anderson acceleration). Below 1100 Hz the plain loop contracts slowly (Rq 0.66: 800 Hz 8 feedbacks,
     # 284 s; 500 Hz 9, 358 s; 600 Hz 0.5-0.75 a feedback, not converged in 16): the default
     # coupling.acceleration "auto" switches to Anderson there (600 Hz: 8 feedbacks, session 11).
+    # ehl.rough_cells_per_step 1 as in the tests' reduced grid (tests/test_coupling.py SMALL says why)
     "rough": Plan(300.0, {"ehl.grid_points": 128, "ehl.max_dx_m": 8e-6, "dynamics.positions_per_cycle": 64,
-                          "coupling.max_iterations": 12},
+                          "coupling.max_iterations": 12, "ehl.rough_cells_per_step": 1.0},
                   "reduced grid, 300 Hz steps: smooth, Rq 0.3 and 0.66 um 500-3500 Hz, 30 and 60 C "
                   "(Rq 0.3) at 1400, 1700, 2000 Hz; 128 EHL nodes (dx <= 8 um), 64 positions a cycle, "
                   "the Eq. 12 loop (plain; Anderson once a feedback cuts the residual less than 3x), at most 12 feedbacks",

@@ -1,0 +1,64 @@
+"""The rough time step's size, ehl.rough_cells_per_step (c in dt = c dx / max|u|), against the grid
+(issue 4: the choice of its default). Not a test: prints one JSON line a run. Slow (about 20 min a
+frequency on one core): run it by name,
+
+    python -m bench rough_step
+    TRIBODYN_BENCH_FREQUENCIES=1450,2150 TRIBODYN_BENCH_RUNS=1:1,1:2,1:4,0.5:1,0.5:2,0.35:1 python -m bench rough_step
+
+The window is bench refine_dt_rough's (1500 steps of the dx 1 um grid at c = 1, 2.2 transits of the
+domain, centred at TRIBODYN_BENCH_CENTRE, default s = 0.35; Rq TRIBODYN_BENCH_RQ, default 0.66 um,
+90 C). A run is max_dx [um]:c. Printed per run: N, steps, seconds, Newton iterations a step, and the
+means of Fs, cm and the asperity load fraction [%] over the window's four quarters (compare the
+last three: the first holds the roughness fade-in).
+
+Measured (session 16, two runs at a time on the 2 cores; docs/results/bench_rough_step.txt), Fs in
+quarters 2-4 [N], Rq 0.66 um:
+    1450 Hz: dx 1 um c 1: 27.7, 41.3, 15.8 (47 s, 13.6 Newton its a step); c 2: 5.87, 8.64, 4.07 (29 s,
+             16.2); c 4: 3.98, 4.84, 2.30 (22 s, 20.6); dx 0.5 um c 1: 2.85, 7.04, 2.12; c 2: 1.31, 1.32,
+             1.35; dx 0.35 um c 1: 1.33, 2.25, 1.40
+    2150 Hz: dx 1 um c 1: 16.2, 27.5, 8.38; c 2: 3.53, 5.31, 2.48; c 4: 2.91, 3.14, 1.72; dx 0.5 um c 1:
+             1.66, 3.27, 1.55; c 2: 1.36, 1.26, 1.42; dx 0.35 um c 1: 1.36, 1.43, 1.42
+    (3000 Hz: bench refine_dt_rough.) cm in the last quarter within 3.4 % of dx 0.35 um in every run.
+So the default became c = 2 (README Known limits says why not 4).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+from bench.bench_refine_dt_rough import _quarters, _window
+from tribodyn.core import ehl
+from tribodyn.core.config import Config, EHLOptions, Roughness
+
+SLOW = True
+
+
+def main():
+    freqs = [float(f) for f in os.environ.get("TRIBODYN_BENCH_FREQUENCIES", "1450,2150").split(",")]
+    runs = [tuple(map(float, r.split(":"))) for r in
+            os.environ.get("TRIBODYN_BENCH_RUNS", "1:1,1:2,1:4,0.5:1,0.5:2,0.35:1").split(",")]
+    centre = float(os.environ.get("TRIBODYN_BENCH_CENTRE", "0.35"))
+    rq = float(os.environ.get("TRIBODYN_BENCH_RQ", "0.66")) * 1e-6
+    cfg = Config()
+    lub, gear, rough = cfg.lubricant_state(), cfg.gear, Roughness.from_rq(rq)
+    for f in freqs:
+        probe = ehl.solve_engagement(_window(f, centre, 4, 1e-6), lub, rough, gear, EHLOptions(grid_points=64, max_dx_m=1e-6))
+        kin = _window(f, centre, 1500, probe.dx_m)
+        T = float(kin.time_s[-1] - kin.time_s[0])
+        print(f"{f:g} Hz, Rq {rq * 1e6:g} um, window s = {kin.engagement_position[0]:.3f} .. "
+              f"{kin.engagement_position[-1]:.3f}, {T * 1e6:.1f} us", flush=True)
+        for mdx, c in runs:
+            t0 = time.perf_counter()
+            r = ehl.solve_engagement(kin, lub, rough, gear,
+                                     EHLOptions(grid_points=64, max_dx_m=mdx * 1e-6, rough_cells_per_step=c))
+            q = _quarters(r, T)
+            print(json.dumps(dict(f=f, centre=centre, rq=rq * 1e6, dx=round(r.dx_m * 1e6, 4), c=c, N=r.grid_points,
+                                  steps=len(r.time_s), sec=round(time.perf_counter() - t0, 1),
+                                  newton=round(float(r.newton_iterations.mean()), 2),
+                                  fs=[round(v, 3) for v in q[:, 0]], cm=[round(v, 4) for v in q[:, 1]],
+                                  asp=[round(v, 3) for v in q[:, 2]])), flush=True)
+
+
+if __name__ == "__main__":
+    main()
