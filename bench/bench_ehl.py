@@ -103,7 +103,7 @@ def main(argv=None):
         dx = 4 * float(hertz.half_width(kin.load_n / kin.face_width_m,
                                         hertz.equivalent_radius(kin.r1_m, kin.r2_m), hertz.effective_modulus(207e9, 0.3)).max()) / (a.grid - 1)
         dx = min(dx, 1e-6)
-        ds = a.rough_steps * dx / umax * a.frequency
+        ds = a.rough_steps * dx * opts.rough_cells_per_step / umax * a.frequency
         kin_r = ehl.example_kinematics(a.frequency, window=(s_pitch - ds / 2, s_pitch + ds / 2), points=21)
         label = f"window s = {s_pitch - ds / 2:.4f} .. {s_pitch + ds / 2:.4f} around the pitch point"
     print(f"3. rough engagement, Rq = 0.66 um, 90 C ({label})")
@@ -114,7 +114,8 @@ def main(argv=None):
     summary("   rough", rough, t_fft)
     if rough.notes:
         print("    note:", "; ".join(rough.notes))
-    full_steps = int(math.ceil(1.7547 / a.frequency * float(max(kin.u1_m_s.max(), kin.u2_m_s.max())) / rough.dx_m))
+    full_steps = int(math.ceil(1.7547 / a.frequency * float(max(kin.u1_m_s.max(), kin.u2_m_s.max()))
+                                / (rough.dx_m * opts.rough_cells_per_step)))     # the rough rule dt = c dx / max|u|
     print(f"    full engagement would take {full_steps} steps -> about {full_steps * rough.elapsed_s / rough.time_s.shape[0]:.0f} s "
           f"at this per-step cost")
     table(rough, max(1, rough.time_s.shape[0] // 8))
