@@ -2,7 +2,8 @@
 'not computed', never a pass."""
 import numpy as np
 
-from tribodyn.report import claims, markdown
+from tribodyn.core.config import load_config
+from tribodyn.report import PLANS, claims, history_jobs, markdown
 
 
 def _sweep(f, dte, fbx, loss=0.0):
@@ -89,3 +90,14 @@ def test_an_interrupted_report_reuses_only_matching_sweeps():
     assert _reusable(partial, plan, "sweeps", "0.3", np.array([1000.0])) is None
     other = {**partial, "overrides": {**plan.overrides, "ehl.grid_points": 256}}
     assert _reusable(other, plan, "sweeps", "0.3", need) is None            # other settings: never reused
+
+
+def test_a_smooth_only_plan_computes_no_rough_time_history():
+    # the smooth plan (paper resolution) once also solved the Rq 0.66 um histories there: five rough
+    # points of about 10 min each in a plan meant to take minutes
+    smooth = history_jobs(PLANS["smooth"], load_config(None, PLANS["smooth"].overrides))
+    assert sorted(smooth) == ["1450_0.0_90", "2150_0.0_90", "3000_0.0_30", "3000_0.0_60", "3000_0.0_90"]
+    assert all(c.roughness.rq_m == 0 for c in smooth.values())
+    rough = history_jobs(PLANS["rough"], load_config(None, PLANS["rough"].overrides))
+    assert {"3000_0.66_90", "3000_0.66_30", "3000_0.66_60"} <= set(rough)
+    assert rough["3000_0.66_90"].roughness.rq_m == 0.66e-6 and rough["3000_0.66_90"].ehl.rough_cells_per_step == 1.0

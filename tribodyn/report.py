@@ -118,6 +118,21 @@ def _reusable(partial: dict | None, plan: Plan, group: str, key: str, freqs) -> 
     return rows
 
 
+def history_jobs(plan: Plan, base: Config) -> dict:
+    """The time-history points of a plan, {"<fm>_<Rq>_<T>": Config}: its history surfaces that it
+    also sweeps (a smooth-only plan computes no rough point), at 90 C and at 3000 Hz, 30 and 60 C."""
+    hist_rq = [rq for rq in plan.history_rq if rq in plan.roughness_um]
+    jobs = {}
+    for f in HISTORY_FREQS:
+        for rq in hist_rq:
+            if rq == 0 or f in plan.rough_history_hz:
+                jobs[f"{f:g}_{rq}_90"] = _cfg(base, rq, 90.0, f)
+    for t_c in TEMPERATURES[:-1]:
+        for rq in hist_rq:
+            jobs[f"3000_{rq}_{t_c:g}"] = _cfg(base, rq, t_c, 3000.0)
+    return jobs
+
+
 def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None, partial: dict | None = None) -> dict:
     """The plan's sweeps and time histories; checkpoint(data) after each sweep (long plans);
     sweeps found in `partial` (an interrupted run with the same overrides) are reused."""
@@ -156,15 +171,7 @@ def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None, partial: 
                 data["timing_s"][f"sweep_rq0.3_{t_c:g}C"] = time.time() - t0
                 checkpoint(data)
             data["temperature_sweeps"]["90.0"] = data["sweeps"]["0.3"]
-        jobs = {}
-        hist_rq = list(plan.history_rq)
-        for f in HISTORY_FREQS:
-            for rq in hist_rq:
-                if rq == 0 or f in plan.rough_history_hz:
-                    jobs[f"{f:g}_{rq}_90"] = _cfg(base, rq, 90.0, f)
-        for t_c in TEMPERATURES[:-1]:
-            for rq in hist_rq:
-                jobs[f"3000_{rq}_{t_c:g}"] = _cfg(base, rq, t_c, 3000.0)
+        jobs = history_jobs(plan, base)
         log.write(f"time histories: {len(jobs)} points\n")
         futs = {k: pool.submit(coupled_point, c, None, True) for k, c in jobs.items()}
         data["errors"] = {}
