@@ -36,12 +36,12 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
   backtracking line search on the scaled residual, a step cap of
   MAX_STEP p_H; after FREEZE_AFTER iterations the cavitated set may only grow (no cycling) and at
   convergence it is checked (no held node may want p > TOL_CAV p_H; wrongly held nodes are
-  released, and so is a held node whose surfaces interpenetrate, h < 0). Above ACTIVE_SET_DENSE_MAX_N
-  nodes (options.linear_solver "auto"; "krylov" at any N) the Newton step is instead solved by right-preconditioned
+  released, and so is a held node whose surfaces interpenetrate, h < 0). Above KRYLOV_NEWTON_MIN_N
+  nodes (options.linear_solver "auto") the Newton step is instead solved by right-preconditioned
   GMRES on the exact Jacobian (matrix-free, deflection by FFT; preconditioner: the Jacobian's band
   |i - j| <= 2 by banded LU, the h0 column and load row eliminated exactly; inexact Newton, GMRES
-  tolerance 1e-2 x the last step down to 1e-7): O(N log N) an iteration instead of O(N^3) (once 10x
-  faster per smooth step at N = 1024; since the LU is reused in chord steps, 2x slower there). A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated), whose end then
+  tolerance 1e-2 x the last step down to 1e-7): O(N log N) an iteration instead of O(N^3), measured
+  10x faster per smooth step at N = 1024 (in the coupled solve; see KRYLOV_NEWTON_MIN_N). A step that fails is retried as 2, 4, ... 16 substeps (inputs interpolated), whose end then
   starts Newton on the step's own unsplit BDF2 equations (so a split does not change the step's result).
   Convergence: max |dp| < 1e-7 p_H and load error < 1e-7, else ConvergenceError (time step, residual).
 - Cavitation and asperity contact, ehl.complementarity (default "auto": "fischer_burmeister" for
@@ -147,13 +147,12 @@ POLISH_SPLITS = True             # after a split, solve the unsplit step from th
 MAX_SPLIT = 4                    # a failed time step is retried as 2, 4, ..., 2**MAX_SPLIT substeps
 FREEZE_AFTER = 12                # Newton iterations after which the node classes are frozen
 MAX_NEWTON_START = 400           # the steady start moves the cavitation boundary about a node an iteration
-KRYLOV_NEWTON_MIN_N = 300         # linear_solver "auto", Fischer-Burmeister: "reuse" above this many nodes, dense LU below
-# ... active set (smooth films): the dense LU, reused in chord steps, up to this many nodes, banded Krylov
-# above. Measured (session 16, smooth 3000 Hz engagement, one core, the other busy): N = 1024 dense
-# 11.2 s, Krylov 23.8 s (20 split steps, ~20 GMRES iterations a Newton step); N = 2048 152 s against
-# 310 s (44 split steps); the two agree to 6e-5 (Fs, cm, p_max) and 1.5e-3 (Fr, h_min) of their peaks,
-# within the complementarity tolerance TOL_CAV's reach
-ACTIVE_SET_DENSE_MAX_N = 2048
+KRYLOV_NEWTON_MIN_N = 300         # linear_solver "auto": above this many nodes "reuse" (Fischer-Burmeister), "krylov" (active set)
+# Active set (smooth films) above KRYLOV_NEWTON_MIN_N: banded Krylov, not the reused dense LU. Measured,
+# session 16: on ehl.example_kinematics (3000 Hz, one engagement) dense was faster (N = 1024 11.2 against
+# 23.8 s; 2048: 152 against 310 s), but in the coupled solve it is slower (`tribodyn solve --set
+# ehl.linear_solver=...`, idle machine: 3000 Hz 36.5 against 12.5 s, 1700 Hz 16.8 against 10.4 s; the
+# report's smooth sweep 567 against 422 s), so "auto" stays Krylov there
 KRYLOV_BAND = 2                  # preconditioner half-bandwidth (measured: 25 GMRES its at q = 2..64 alike)
 KRYLOV_NEWTON_RTOL = 1e-7        # GMRES relative residual of a Newton step near convergence ...
 KRYLOV_NEWTON_RTOL_MAX = 1e-2    # ... and while the steps are large (1e-2 x the last step, in p_H)
@@ -642,12 +641,10 @@ class _Solver:
         if linear_solver == "auto":
             # Fischer-Burmeister: the reused factorisation (measured, N = 1024, Rq 0.66 um, 40-step window:
             # dense 147, reuse 99 ms a step, banded Krylov fails in most Newton steps; N = 746,
-            # Rq 0.3 um: dense 192, Krylov 103, reuse 95 ms); active set: the reused dense LU up to
-            # ACTIVE_SET_DENSE_MAX_N nodes, banded Krylov above
-            if complementarity == "fischer_burmeister":
-                linear_solver = "reuse" if grid.n > KRYLOV_NEWTON_MIN_N else "dense"
-            else:
-                linear_solver = "krylov" if grid.n > ACTIVE_SET_DENSE_MAX_N else "dense"
+            # Rq 0.3 um: dense 192, Krylov 103, reuse 95 ms); active set: banded Krylov (see KRYLOV_NEWTON_MIN_N)
+            big = grid.n > KRYLOV_NEWTON_MIN_N
+            fb = complementarity == "fischer_burmeister"
+            linear_solver = ("reuse" if fb else "krylov") if big else "dense"
         self.krylov_newton = linear_solver == "krylov"
         # "reuse" (Fischer-Burmeister): the last dense factorisation preconditions GMRES (_fb_reuse)
         self.lu_reuse = linear_solver == "reuse"
