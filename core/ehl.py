@@ -206,10 +206,11 @@ WARM_MAX_NEWTON = 12             # Newton iterations allowed from a warm-start g
 # Rq 0.3 53681 / 52414. At N = 1024 cold steps take ~11: the budget stays 12.
 WARM_MAX_NEWTON_CAP = 40
 ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the start of contact
-# Above this dx rough Fs and the asperity load fraction may not be grid-converged (bench refine_dt_rough,
-# 1450-3000 Hz, against dx 0.35 um: Rq 0.66 um at dx 1 um Fs 1.2-4.4x with the default 2 cells a step,
-# 3-21x with 1; at 0.5 um within ~17 %; cm within 3 %; Rq 0.3 um at dx 1 um Fs within 4 %, cm 2 %):
-# a rough engagement on a coarser grid says so in its notes
+# Above this dx rough Fs and the asperity load fraction may not be grid-converged (bench rough_step,
+# Rq 0.66 um, 1450 and 2150 Hz, against dx 0.25 um at 2 cells a step, where dx 0.35 -> 0.25 um moves Fs
+# < 0.6 % and cm < 0.1 %: at dx 1 um Fs 1.7-7.4x with the default 2 cells a step, 6-35x with 1; at
+# 0.5 um within 13 %; cm within 3.4 %; Rq 0.3 um at dx 1 um Fs within 4 %, cm 2 %, bench
+# refine_dt_rough): a rough engagement on a coarser grid says so in its notes
 ROUGH_CONVERGED_DX_M = 0.5e-6
 ROUGH_RESOLUTION_MARK = "not grid-converged"   # in that note: what callers (tribodyn solve) look for
 
@@ -1677,9 +1678,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     lb = _Lub.of(lub)
     if is_rough and grid.dx > ROUGH_CONVERGED_DX_M * (1.0 + 1e-9):
         notes.append(f"rough surfaces at dx = {grid.dx * 1e6:.3g} um: Fs and the asperity load fraction may be "
-                     f"{ROUGH_RESOLUTION_MARK} above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (1450-3000 Hz, dx 1 um: Rq 0.66 um "
-                     "1.2-4.4x the fine-grid Fs at 2 cells a step, 3-21x at 1, Rq 0.3 um within 4 %; cm within 3 %; "
-                     "python -m bench refine_dt_rough); "
+                     f"{ROUGH_RESOLUTION_MARK} above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (1450 and 2150 Hz, dx 1 um: Rq 0.66 um "
+                     "1.7-7.4x the converged Fs at 2 cells a step, 6-35x at 1, Rq 0.3 um within 4 %; cm within 3.4 %; "
+                     "python -m bench rough_step); "
                      "set ehl.max_dx_m to refine")
     complementarity = options.complementarity
     if complementarity == "auto":
