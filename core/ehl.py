@@ -85,8 +85,8 @@ Scheme (all SI, x along the rolling direction, inlet at x < 0, ur = (u1 + u2)/2 
 - Time step rule: rough surfaces: dt = c dx / max(|u1|, |u2|), c = options.rough_cells_per_step (2 by
   default: the faster roughness moves at most two cells a step; at a fixed grid a finer step creates
   grid-scale asperity contacts, and c = 2 was closer to the fine grids than c = 1 at Rq 0.66 um,
-  1450-3000 Hz; rough Fs and asperity fraction are not converged in dt or dx at dx <= 1 um:
-  bench/bench_refine_dt_rough.py); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the
+  1450-3000 Hz; along c = 2 rough Fs converges with dx (0.35 -> 0.25 um: < 0.6 %) but is not
+  converged at dx 1 um (ROUGH_CONVERGED_DX_M; bench rough_step, refine_dt_rough); smooth: dt = 1 / (150 fm), 263 steps an engagement (only the
   load, radii and speeds change).
   options.steps_per_engagement > 0 overrides both. In the Eq. 12 loop a rough feedback keeps the
   previous feedback's grid and time steps (EngagementDiscretization) while amax and max|u| dt / dx stay

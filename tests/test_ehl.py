@@ -430,8 +430,8 @@ def test_rough_steps_follow_the_rule_and_balance_the_load(rough_runs):
     r = rough_runs[("90", 0.3)]
     kin = ehl.example_kinematics(3000.0, window=WINDOW, points=11)
     umax = max(kin.u1_m_s.max(), kin.u2_m_s.max())
-    # rule: the faster roughness advances at most rough_cells_per_step cells a step (default 2)
-    assert r.dt_s * umax <= EHLOptions().rough_cells_per_step * r.dx_m * (1 + 1e-9)
+    # rule: the faster roughness advances at most rough_cells_per_step cells a step (1 in these windows)
+    assert r.dt_s * umax <= WINDOW_OPTS.rough_cells_per_step * r.dx_m * (1 + 1e-9)
     assert np.max(r.load_balance_error) < 1e-6
     assert r.dx_m <= 3e-6
 
