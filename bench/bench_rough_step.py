@@ -23,8 +23,8 @@ quarters 2-4 [N], Rq 0.66 um:
     (3000 Hz: bench refine_dt_rough.) cm in the last quarter within 3.4 % of dx 0.35 um in every run.
 The default path refined (TRIBODYN_BENCH_RUNS=0.35:2,0.25:2): dx 0.35 um c 2: 1450 Hz 1.26, 1.18, 1.34;
 2150 Hz 1.35, 1.22, 1.42 (~285 s); dx 0.25 um c 2 (N 2092, ~820 s): 1.256, 1.173, 1.335; 1.351, 1.219,
-1.418: converged (0.35 -> 0.25 um: Fs < 0.6 %, cm < 0.1 %). So the default became c = 2 (README Known
-limits says why not 4).
+1.418: converged (0.35 -> 0.25 um: Fs < 0.6 %, cm < 0.1 %). So the default became c = 2 (docs/performance.md says
+why not 4).
 """
 from __future__ import annotations
 

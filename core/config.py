@@ -283,7 +283,7 @@ class EHLOptions:
     # dx 1 um, Rq 0.66 um, 1450 and 2150 Hz, Fs 1.7-7.4x the converged value (dx 0.25 um, c = 2) against
     # 6-35x with c = 1, the pitch-point cm closer too, 1.6x cheaper, and converging with dx (0.35 -> 0.25 um:
     # Fs < 0.6 %); 4 was closer at dx 1 um but moves the roughness 4 um a step against its 10 um
-    # correlation length (bench rough_step; README Known limits)
+    # correlation length (bench rough_step; docs/performance.md)
     rough_cells_per_step: float = 2.0
     # Newton steps: "dense" LU, "krylov" (banded-preconditioned GMRES), "reuse" (rough: the last dense LU
     # preconditions GMRES), "auto" by N and the complementarity (core/ehl.py)
