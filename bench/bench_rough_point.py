@@ -7,8 +7,8 @@ Slow (measured, session 8, one core: 3000 Hz 1356 s, 2 feedbacks of 1080 s cold 
 says so. Prints each Eq. 12 residual as it comes (EHL step progress on stderr); at the end, per
 feedback, the EHL seconds, time steps, seconds a step, Newton iterations a step and how many steps
 started from the previous feedback's solution, then the point's summary against the issue's 15 s
-target. Writes docs/results/rough_point_<f>hz_rq<rq>.json
-(summary, residual history, per-feedback figures, cm / Fs / Fr along the last engagement) and a PNG
+target. Writes docs/results/rough_point_<f>hz_rq<rq>[_<override>...].json (an ehl.max_dx_m override
+names itself dx<um>: TRIBODYN_BENCH_SET=ehl.max_dx_m=5e-7 writes ..._dx0.5.json) (summary, residual history, per-feedback figures, cm / Fs / Fr along the last engagement) and a PNG
 of cm, Fs and Fr along the engagement.
 """
 from __future__ import annotations
@@ -61,7 +61,9 @@ def main(argv=None):
           f"Fby rms {s['fby_rms_n']:.0f} N, cm max {s['cm_max_ns_per_m']:.1f} N s/m")
     eng = r.engagement
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = f"rough_point_{f_hz:g}hz_rq{rq_um:g}"
+    # overrides name the files, so a refined run does not overwrite the default-resolution results
+    tags = [f"dx{float(v) * 1e6:g}" if k == "ehl.max_dx_m" else f"{k.split('.')[-1]}{v}" for k, v in extra.items()]
+    stem = "_".join([f"rough_point_{f_hz:g}hz_rq{rq_um:g}", *tags])
     data = {"summary": s, "wall_s": wall, "feedbacks": feedbacks, "overrides": extra,
             "engagement_position": eng.engagement_position.tolist(),
             "mesh_damping_ns_per_m": eng.mesh_damping_ns_per_m.tolist(),
