@@ -7,9 +7,10 @@ Slow (measured, session 8, one core: 3000 Hz 1356 s, 2 feedbacks of 1080 s cold 
 says so. Prints each Eq. 12 residual as it comes (EHL step progress on stderr); at the end, per
 feedback, the EHL seconds, time steps, seconds a step, Newton iterations a step and how many steps
 started from the previous feedback's solution, then the point's summary against the issue's 15 s
-target. Writes docs/results/rough_point_<f>hz_rq<rq>[_<override>...].json (an ehl.max_dx_m override
-names itself dx<um>: TRIBODYN_BENCH_SET=ehl.max_dx_m=5e-7 writes ..._dx0.5.json) (summary, residual history, per-feedback figures, cm / Fs / Fr along the last engagement) and a PNG
-of cm, Fs and Fr along the engagement.
+target. Writes docs/results/rough_point_<f>hz_rq<rq>[_<override>...].json (summary, residual
+history, per-feedback figures, cm / Fs / Fr along the last engagement) and a PNG of cm, Fs and Fr
+along the engagement; overrides name the files (TRIBODYN_BENCH_SET=ehl.max_dx_m=5e-7 writes
+..._dx0.5.json, operating.temperature_c=60 ..._temperature_c60.json).
 """
 from __future__ import annotations
 

@@ -210,7 +210,7 @@ ROUGH_RAMP = 10                  # pseudo-steps fading the roughness in at the s
 # Rq 0.66 um, 1450 and 2150 Hz, against dx 0.25 um at 2 cells a step, where dx 0.35 -> 0.25 um moves Fs
 # < 0.6 % and cm < 0.1 %: at dx 1 um Fs 1.7-7.4x with the default 2 cells a step, 6-35x with 1; at
 # 0.5 um within 13 %; cm within 3.4 %; Rq 0.3 um at dx 1 um Fs within 4 %, cm 2 %, bench
-# refine_dt_rough; yet the 1700 Hz coupled points' Fbx rms falls 25 % (Rq 0.3) and 11 % (Rq 0.66) from dx 0.88 to
+# refine_dt_rough; yet the 1700 Hz 90 C coupled points' Fbx rms falls 25 % (Rq 0.3) and 11 % (Rq 0.66) from dx 0.88 to
 # 0.5 um, the coarse grid's Fs spikes gone): a rough engagement on a coarser grid says so in its notes
 ROUGH_CONVERGED_DX_M = 0.5e-6
 ROUGH_RESOLUTION_MARK = "not grid-converged"   # in that note: what callers (tribodyn solve) look for
@@ -1681,7 +1681,7 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         notes.append(f"rough surfaces at dx = {grid.dx * 1e6:.3g} um: Fs and the asperity load fraction may be "
                      f"{ROUGH_RESOLUTION_MARK} above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (1450 and 2150 Hz, dx 1 um: Rq 0.66 um "
                      "1.7-7.4x the converged Fs at 2 cells a step, 6-35x at 1, Rq 0.3 um within 4 %; cm within 3.4 %; "
-                     "python -m bench rough_step; 1700 Hz coupled, dx 0.88 um against 0.5 um: Fbx rms 1.33x at Rq 0.3 um, "
+                     "python -m bench rough_step; 1700 Hz 90 C coupled, dx 0.88 um against 0.5 um: Fbx rms 1.33x at Rq 0.3 um, "
                      "1.13x at Rq 0.66 um, from asperity-contact spikes of Fs; docs/performance.md); "
                      "set ehl.max_dx_m to refine")
     complementarity = options.complementarity
