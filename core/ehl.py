@@ -1679,11 +1679,9 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
     lb = _Lub.of(lub)
     if is_rough and grid.dx > ROUGH_CONVERGED_DX_M * (1.0 + 1e-9):
         notes.append(f"rough surfaces at dx = {grid.dx * 1e6:.3g} um: Fs and the asperity load fraction may be "
-                     f"{ROUGH_RESOLUTION_MARK} above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (1450 and 2150 Hz, dx 1 um: Rq 0.66 um "
-                     "1.7-7.4x the converged Fs at 2 cells a step, 6-35x at 1, Rq 0.3 um within 4 %; cm within 3.4 %; "
-                     "python -m bench rough_step; 1700 Hz 90 C coupled, dx 0.88 um against 0.5 um: Fbx rms 1.33x at Rq 0.3 um, "
-                     "1.13x at Rq 0.66 um, from asperity-contact spikes of Fs; docs/performance.md); "
-                     "set ehl.max_dx_m to refine")
+                     f"{ROUGH_RESOLUTION_MARK} above dx = {ROUGH_CONVERGED_DX_M * 1e6:g} um (measured at dx 1 um: Rq 0.66 um Fs "
+                     "1.7-7.4x its converged value, coupled Fbx rms up to 1.33x; see ROUGH_CONVERGED_DX_M and "
+                     "docs/performance.md); set ehl.max_dx_m to refine")
     complementarity = options.complementarity
     if complementarity == "auto":
         complementarity = "fischer_burmeister" if is_rough else "active_set"
