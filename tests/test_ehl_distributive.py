@@ -3,6 +3,8 @@ ehl.linear_solver "distributive"): its pieces against dense references, and its 
 against the dense-LU path on the same discrete equations. Small grids and a few steps."""
 from __future__ import annotations
 
+import dataclasses
+import re
 import numpy as np
 import pytest
 
@@ -294,6 +296,39 @@ def test_the_distributive_default_with_and_without_its_predictor_gives_the_same_
     assert not np.any(a.step_splits) and not np.any(b.step_splits)
     on = a.in_contact
     assert np.max(np.abs(a.states.p_pa[on].astype(float) - b.states.p_pa[on].astype(float))) <= 1e-5 * a.p_max_pa.max()
+
+
+def test_the_contraction_test_stops_earlier_at_the_same_roots(monkeypatch):
+    # distributive_error_estimate only adds an exit (theta / (1 - theta) |step| < tol_dp, no branch
+    # change) to the same iteration: from the same starts it never stops later, on some steps sooner,
+    # and within tol_dp of the strict root
+    starts = []
+    step = dist.newton_step
+
+    def spy(S, p, h0, theta, st, where, max_iter):
+        if re.fullmatch(r"time step \d+ \(t = [^)]*\)", where):
+            starts.append((S, p.copy(), h0, theta.copy(), st, where))
+        return step(S, p, h0, theta, st, where, max_iter)
+    monkeypatch.setattr(dist, "newton_step", spy)
+    rough_window("distributive", grid_points=512, max_dx_m=1.5e-6)
+    monkeypatch.undo()
+    assert len(starts) >= 6
+    saved = 0
+    for S, p, h0, theta, st, where in starts:
+        home, out = S.tuning, {}
+        try:
+            for est in (True, False):
+                S.tuning = dataclasses.replace(home, distributive_error_estimate=est)
+                out[est] = dist.newton_step(S, p.copy(), h0, theta.copy(), st, where, 200)
+        finally:
+            S.tuning = home
+        (pa, ha, _, ia, *_), (pb, hb, _, ib, *_) = out[True], out[False]
+        assert ia <= ib, where
+        saved += ib - ia
+        # the strict root is the estimate's iterate plus steps below tol_dp (1e-7 p_H) each
+        assert np.max(np.abs(pa - pb)) <= 2 * home.tol_dp * S.p_scale, where
+        assert abs(ha - hb) <= 1e-6 * abs(hb), where
+    assert saved > 0
 
 
 def test_the_steady_start_goes_to_the_direct_solver_and_the_time_steps_to_the_kernel(monkeypatch):

@@ -45,13 +45,17 @@ RTOL_MIN = 1e-7      # GMRES relative residual near convergence (its ceiling: tu
 def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
                      max_iter, h_c, gap_scale, open_width, max_step, tol_dp, tol_load, line_search, nonmonotone,
                      eta0, ln_term, z, p0, rho0, tau0, project_contact_fill, project_fill_bound, band_q,
-                     monotone_from, rtol_max):
+                     monotone_from, rtol_max, error_estimate):
     """fischer_burmeister.fb_newton (the iteration of kernels_dense.fb_newton_dense: capped steps,
     backtracking over `line_search` trials with nonmonotone acceptance against the largest of the last
     `nonmonotone` merits, the fill-fraction projections, convergence on max|dp| / p_H, the step and the
     load) with each Newton step solved by GMRES preconditioned by the distributive band (module doc).
     From Newton iteration `monotone_from` on the acceptance is monotone (window 1). GMRES relative
     residual: 1e-2 x the last step (in p_H), between RTOL_MIN and rtol_max.
+    error_estimate: also converged after a full step whose contraction theta = |step| / |last step|
+    bounds the distance to the root, theta / (1 - theta) |step| < tol_dp, with no node changing branch
+    in that step (the convergence test of Hairer & Wanner, Solving ODEs II, 2nd ed. 1996, IV.8: it
+    saves the last Newton step, which only confirmed that the one before was small).
     kern: K[|i - j|]; kf, nfft: its circulant spectrum (kernel_spectrum) and length.
     Returns (converged, p, theta, h0, iterations, last max step, load error, field evaluations,
     GMRES iterations, Newton steps whose GMRES did not converge); p and theta unclipped."""
@@ -67,6 +71,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     n_sys, n_gm, n_fail = 1, 0, 0
     mx = np.inf
     last = 1.0
+    full = False          # the last step was taken whole
     merits = np.zeros(max_iter)
     W = max(band_q + 1, 3)
     Jt = np.empty((n, 2 * W + 1))
@@ -132,11 +137,16 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
             if np.sqrt(np.sum((resid * rsm) ** 2)) <= (1.0 - 1e-4 * lam) * mref or mx * lam < tol_dp:
                 break
         p, theta, h0 = pt.copy(), tt.copy(), ht
-        last = mx
+        prev, last = last, mx
+        prev_full, full = full, lam == 1.0
         eload = abs(resid[2 * n])
         # a step from an unconverged linear solve is no evidence of convergence
         if conv and mx * lam < tol_dp and mx < 10.0 * tol_dp and eload < tol_load:
             return True, p, theta, h0, it + 1, mx, eload, n_sys, n_gm, n_fail
+        if error_estimate and conv and full and prev_full and mx < 0.5 * prev and eload < tol_load:
+            rate = mx / prev
+            if rate / (1.0 - rate) * mx < tol_dp and np.array_equal(gap, gap0):
+                return True, p, theta, h0, it + 1, mx, eload, n_sys, n_gm, n_fail
     return False, p, theta, h0, max_iter, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail
 
 
@@ -159,7 +169,7 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
         grid.dx, st.w, S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, OPEN_WIDTH, tu.max_step,
         tu.tol_dp, tu.tol_load, tu.fb_line_search, tu.fb_nonmonotone, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0,
         lb.tau0, tu.fb_project_contact_fill, tu.fb_project_fill_bound, tu.distributive_band,
-        tu.distributive_monotone_from, tu.distributive_rtol_max)
+        tu.distributive_monotone_from, tu.distributive_rtol_max, tu.distributive_error_estimate)
     S.n_iter += its
     S.n_factor += its
     S.n_gmres += n_gm

@@ -207,42 +207,49 @@ def distribution(b1, G, n):
     return elig, pos
 
 
-@nb.njit(cache=True, inline="always")
-def distribute_column(i, j, elig, Jt, W):
-    """(J D)[i, j] from the band rows: column j of D is e_j - (e_(j-1) + e_(j+1)) / 2 where distributed."""
-    v = Jt[i, W + j - i]
-    if elig[j]:
-        n = elig.shape[0]
-        if j > 0 and elig[j - 1]:
-            v -= 0.5 * Jt[i, W + j - 1 - i]
-        if j < n - 1 and elig[j + 1]:
-            v -= 0.5 * Jt[i, W + j + 1 - i]
-    return v
+@nb.njit(cache=True)
+def distribution_weights(elig):
+    """(cl, cr): column j of D is e_j - cl_j e_(j-1) - cr_j e_(j+1), 1/2 where j and its neighbour are
+    both distributed, else 0."""
+    n = elig.shape[0]
+    cl, cr = np.zeros(n), np.zeros(n)
+    for j in range(1, n - 1):
+        if elig[j]:
+            if elig[j - 1]:
+                cl[j] = 0.5
+            if elig[j + 1]:
+                cr[j] = 0.5
+    return cl, cr
 
 
 @nb.njit(cache=True)
 def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, Q, elig, pos, Jt, W, AB):
     """The band |node i - node j| <= Q of rs * (J D) in the expanded ordering, into AB (band storage,
-    kl = ku = 2 Q + 1: a gap node takes two places). h0 column and load row not included."""
+    kl = ku = 2 Q + 1: a gap node takes two places). h0 column and load row not included.
+    (J D)[i, j] = J[i, j] - cl_j J[i, j - 1] - cr_j J[i, j + 1], from the band rows Jt (W > Q)."""
     n = kern.shape[0]
     kl = 2 * Q + 1
     kv = 2 * kl
     AB[:, :] = 0.0
+    cl, cr = distribution_weights(elig)
     for j in range(n):
         cj = pos[j]
+        a, b = cl[j], cr[j]
         for i in range(max(0, j - Q), min(n, j + Q + 1)):
-            AB[cj, kv + pos[i] - cj] = distribute_column(i, j, elig, Jt, W) * rs[i]
-            r = isgap[i]
-            if r >= 0:
-                # the phi row of gap node i: (da / hc) p_s K[i, .] b1 (D e_j)
-                c0 = da[i] / hc * ps
-                w = c0 * kern[abs(i - j)] * b1[j]
-                if elig[j]:
-                    if j > 0 and elig[j - 1]:
-                        w -= 0.5 * c0 * kern[abs(i - j + 1)] * b1[j - 1]
-                    if j < n - 1 and elig[j + 1]:
-                        w -= 0.5 * c0 * kern[abs(i - j - 1)] * b1[j + 1]
-                AB[cj, kv + pos[i] + 1 - cj] = w * rs[n + r]
+            d = W + j - i
+            AB[cj, kv + pos[i] - cj] = (Jt[i, d] - a * Jt[i, d - 1] - b * Jt[i, d + 1]) * rs[i]
+    for r in range(G.shape[0]):
+        # the phi row of gap node i: (da / hc) p_s K[i, .] b1 (D e_j)
+        i = G[r]
+        c0 = da[i] / hc * ps * rs[n + r]
+        for j in range(max(0, i - Q), min(n, i + Q + 1)):
+            w = kern[abs(i - j)] * b1[j]
+            if cl[j] != 0.0:
+                w -= 0.5 * kern[abs(i - j + 1)] * b1[j - 1]
+            if cr[j] != 0.0:
+                w -= 0.5 * kern[abs(i - j - 1)] * b1[j + 1]
+            cj = pos[j]
+            AB[cj, kv + pos[i] + 1 - cj] = w * c0
     # w columns: Reynolds rows g (tdiag) and g + 1 (tsub), and -db in the node's own phi row
     for r in range(G.shape[0]):
         g = G[r]

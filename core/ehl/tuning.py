@@ -61,6 +61,9 @@ class EHLTuning:
     # nonmonotone window let the iteration cycle near the start of active profile: measured, N 1024,
     # Rq 0.66 um, 3000 Hz, s = 0.15: 24.3 -> 11.5 Newton iterations a step, pitch 11.5 -> 10.7)
     distributive_monotone_from: int = 2
+    # "distributive": converged once the contraction bounds the distance to the root below tol_dp
+    # (distributive.fb_newton_krylov), instead of after one more step that shows it
+    distributive_error_estimate: bool = True
     # time stepping
     max_split: int = 4                   # a failed step is retried as 2, 4, ..., 2**max_split substeps
     polish_splits: bool = True           # after a split, solve the unsplit step from the substeps' end
