@@ -50,14 +50,33 @@ def coupled_point(cfg: Config, initial_state=None, keep_failures: bool = False):
         return FailedPoint(cfg, str(exc))
 
 
+PARENT_POLL_S = 1.0     # how often a pool worker checks that the process that started it is alive
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Pool worker initializer: a daemon thread ends the worker once its parent is gone. A killed
+    report or sweep (SIGTERM, SIGKILL) otherwise leaves its workers solving their points for minutes.
+    The EHL kernels release the GIL, so the thread runs during a time step."""
+    import threading
+    import time
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def default_executor(max_workers: int | None = None) -> Executor:
     """A process pool whose workers use one BLAS thread each (unless the user set these variables):
     the points already run in parallel, and multithreaded OpenBLAS in 2 workers on 2 cores made two
     rough feedbacks 40x slower (measured: 100 s instead of 2.4 s). Spawned, not forked, because
-    OpenBLAS reads the variables when it loads; the workers inherit them from this process."""
+    OpenBLAS reads the variables when it loads; the workers inherit them from this process. Each
+    worker exits within PARENT_POLL_S of its parent's death."""
     one_blas_thread()
     return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context("spawn"))
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_exit_with_parent, initargs=(os.getpid(),))
 
 
 # Dask re-runs a point whose worker died on another worker by itself (up to the scheduler's

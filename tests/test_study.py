@@ -121,3 +121,40 @@ def test_sweep_on_a_dask_cluster_that_loses_a_worker_mid_sweep_gives_the_same_nu
     np.testing.assert_array_equal(a[:, KEYS.index("iterations")], b[:, KEYS.index("iterations")])
     # the same numbers: Dask workers and the default pool both run one BLAS thread a process
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
+
+
+_PARENT = """
+import os, sys, time
+from tribodyn.core.study import default_executor
+ex = default_executor(1)
+print(ex.submit(os.getpid).result(), flush=True)
+ex.submit(time.sleep, 120)           # the worker is busy with a long point when the parent dies
+time.sleep(120)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_a_killed_sweep_leaves_no_pool_worker_running(sig):
+    import subprocess
+    import sys
+    import time
+    from tribodyn.core.study import PARENT_POLL_S
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(parent.stdout.readline())
+        time.sleep(0.5)                  # the long task has reached the worker
+        os.kill(parent.pid, sig)
+        parent.wait(10)
+        deadline = time.monotonic() + 10 * PARENT_POLL_S + 5
+        while time.monotonic() < deadline:
+            try:
+                os.kill(worker, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            os.kill(worker, signal.SIGKILL)
+            pytest.fail(f"pool worker {worker} still running {10 * PARENT_POLL_S + 5:.0f} s after its parent died")
+    finally:
+        if parent.poll() is None:
+            parent.kill()
