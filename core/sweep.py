@@ -24,6 +24,7 @@ import numpy as np
 
 from .config import Config
 from .errors import InputError, check_choice, check_range
+from .progress import format_duration, time_left
 
 
 def sweep_frequencies(f_from: float, f_to: float, step: float, direction: str = "up") -> np.ndarray:
@@ -114,11 +115,6 @@ def run_sweep(cfg: Config, frequencies, point_solver: Callable = uncoupled_point
     return SweepResult(freqs, direction, tuple(results), rows)
 
 
-def _duration(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
-
-
 def progress_bar(stream, width: int = 30, clock=None):
     """A progress callback drawing `[####    ] i/n fm = F Hz, elapsed E, ETA T` on stream (stderr).
     The ETA is the mean time of the points solved so far times the points left; points read back
@@ -138,7 +134,7 @@ def progress_bar(stream, width: int = 30, clock=None):
         if i == n:
             eta = "done"
         elif solved > 0:
-            eta = "ETA " + _duration(elapsed / solved * (n - i))
+            eta = "ETA " + format_duration(time_left(elapsed, solved, solved + n - i))
         else:
             eta = "ETA -"
         k = int(round(width * i / n))
@@ -146,7 +142,7 @@ def progress_bar(stream, width: int = 30, clock=None):
         flag = "" if s.get("converged", True) else " (not converged)"
         cached = f", {state['cached']} cached" if state["cached"] else ""
         line = (f"[{'#' * k}{' ' * (width - k)}] {i}/{n} fm = {f:g} Hz{flag}{cached}, "
-                f"elapsed {_duration(elapsed)}, {eta}")
+                f"elapsed {format_duration(elapsed)}, {eta}")
         stream.write(("\r" + line + "   " + ("\n" if i == n else "")) if tty else line + "\n")
         stream.flush()
     return cb

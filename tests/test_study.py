@@ -43,11 +43,11 @@ def test_progress_bar_shows_points_done_elapsed_and_an_eta_from_the_solved_point
     bar(3, 5, 1200.0, _Summary())                 # two solved in 30 s: 2 left -> 30 s
     lines = out.getvalue().splitlines()           # not a terminal: one line a point
     assert "1/5" in lines[0] and "1 cached" in lines[0] and "ETA -" in lines[0]
-    assert "2/5" in lines[1] and "elapsed 10s" in lines[1] and "ETA 30s" in lines[1]
-    assert "3/5" in lines[2] and "elapsed 30s" in lines[2] and "ETA 30s" in lines[2]
+    assert "2/5" in lines[1] and "elapsed 10 s" in lines[1] and "ETA 30 s" in lines[1]
+    assert "3/5" in lines[2] and "elapsed 30 s" in lines[2] and "ETA 30 s" in lines[2]
     t[0] = 90.0
     bar(5, 5, 1400.0, _Summary())
-    assert out.getvalue().splitlines()[-1].endswith("elapsed 1m30s, done")
+    assert out.getvalue().splitlines()[-1].endswith("elapsed 1 min 30 s, done")
 
 
 class _Counting:
