@@ -174,7 +174,7 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
     S.n_factor += its
     S.n_gmres += n_gm
     S.n_fft += n_sys
-    S.n_fallback += n_fail           # Newton steps whose GMRES did not converge (the step taken all the same)
+    S.n_gmres_short += n_fail        # Newton steps whose GMRES did not converge (the step taken all the same)
     S.last_step = mx
     if not ok:
         raise ConvergenceError(where, mx, f"Newton (Fischer-Burmeister, JFO, distributive Krylov) did not converge "

@@ -346,6 +346,9 @@ class _Engagement:
         if self.switched:
             notes.append(f"{len(self.switched)} time steps (first: {self.switched[0]}) failed with every split of the "
                          f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")
+        if solver.n_gmres_short:
+            notes.append(f"{solver.n_gmres_short} Newton steps taken with GMRES short of its tolerance (distributive; "
+                         "a step converges only after a step whose GMRES converged)")
         if solver.n_warm_fail or solver.n_predict_retry:
             notes.append(f"first guesses that failed (the step solved from the next start): {solver.n_warm_fail} "
                          f"warm-start, {solver.n_predict_retry} transported")

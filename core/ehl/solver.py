@@ -58,7 +58,8 @@ class StepSolver:
         self.n_predict_retry = 0         # steps solved from the plain start after the predicted one failed
         self.n_single_fail = 0           # single-precision factorisations whose GMRES did not converge
         self.n_gmres = 0
-        self.n_fallback = 0
+        self.n_fallback = 0              # Newton steps that GMRES failed and a dense LU solved
+        self.n_gmres_short = 0           # distributive Newton steps taken with GMRES short of its tolerance
         self.n_factor = 0
         self.n_iter = 0
         self.n_fft = 0
