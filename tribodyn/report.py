@@ -42,8 +42,7 @@ class Plan:
     convergence_dx_m: tuple = ()
 
 
-# the rough points whose Fs, cm and Fbx the full plan recomputes at dx 1, 0.5 and 0.35 um (docs/performance.md
-# has single runs of the first two at 1 and 0.5 um: 889 / 1374-3303 s a point on one core)
+# the rough points whose Fs, cm and Fbx the full plan recomputes at dx 1, 0.5 and 0.35 um
 CONVERGENCE_POINTS = ((1700.0, 0.66, 90.0), (3000.0, 0.66, 90.0), (1700.0, 0.3, 90.0))
 CONVERGENCE_DX_M = (1.0e-6, 0.5e-6, 0.35e-6)
 # `--grid reduced`: the reduced grid of tests/test_coupling.py and the rough plan, for trying a plan out;
@@ -54,8 +53,8 @@ REDUCED_DX_SCALE = 8.0
 
 PLANS = {
     # Every claim: smooth, Rq 0.3 and 0.66 um 500-3500 Hz at 90 C, Rq 0.3 um at 30 and 60 C, the time
-    # histories of Figs 6-9 and 12, and the rough-friction grid convergence. Needs the fast rough EHL
-    # solver: at today's 450-900 s a rough point (one core) it is days of computing.
+    # histories of Figs 6-9 and 12, and the rough-friction grid convergence: about 130 rough points of
+    # about a minute of CPU each, and 9 convergence points of up to about 10 (docs/performance.md).
     "full": Plan(100.0, {}, "paper resolution: 100 Hz steps, 1024 EHL nodes (rough: dx <= 1 um), 256 positions a "
                  "cycle; all surfaces and temperatures; rough-friction convergence at dx 1, 0.5, 0.35 um",
                  convergence_points=CONVERGENCE_POINTS, convergence_dx_m=CONVERGENCE_DX_M),
