@@ -111,6 +111,13 @@ DISAGREEMENTS = {
         "tribodyn's. cm hinges on the pressure-viscosity coefficient, which the paper does not print: the "
         "calibrated_cm100 preset (alpha x 1.98, 10.18 GPa^-1 at 90 C) gives 100 N s/m (docs/config.md; "
         "Sensitivity below)."),
+    "cm at 3000 Hz, Rq 0.66": (
+        "Checked: the same Eq. 10c sums as the smooth claim, at the paper's resolution (dx 1 um). Roughness raises "
+        "tribodyn's peak cm 36x over the smooth one at 3000 Hz, 90 C (140 against 3.9 N s/m), the paper 30x (3000 "
+        "against 100): the rise holds, the level hinges on alpha as the smooth one does. With the calibrated_cm100 "
+        "preset (smooth 100 N s/m by construction) the rough peak is 928 N s/m, 9x the smooth (`tribodyn solve "
+        "--mesh-frequency 3000 --rq 0.66 --set lubricant.pressure_viscosity=calibrated_cm100 --json`). The rough "
+        "friction's grid convergence is below."),
     "|Fr| << |Fs|": (
         "Checked: an independent steady solver gives Fr within 0.5 %. The plain ratio holds a one-sample Fr spike "
         "where the pair's load jumps (s = eps - 1); the ratio without it is shown beside. Fr/Fs falls as alpha "
