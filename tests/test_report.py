@@ -151,6 +151,11 @@ def test_grid_convergence_table_and_the_full_plan_jobs():
     assert all(c.roughness.rq_m > 0 for c in jobs.values())
     small = plan_variant(plan, "reduced", 1500.0)
     assert small.step_hz == 1500.0 and small.overrides["ehl.grid_points"] == 128
+    # the 30 / 60 C sweeps: 200 Hz steps that hold 1700 Hz, where their claim is read; --step sets every sweep
+    from tribodyn.report import temperature_frequencies
+    f_t = temperature_frequencies(plan)
+    assert f_t[0] == 500.0 and f_t[-1] == 3500.0 and np.allclose(np.diff(f_t), 200.0) and 1700.0 in f_t
+    assert np.allclose(np.diff(temperature_frequencies(small)), 1500.0)
     assert np.allclose(sorted(small.convergence_dx_m), [2.8e-6, 4e-6, 8e-6])
     rows = {f"1700_0.66_90_dx{dx * 1e6:g}": {"dx_m": dx, "grid_points": int(1e-3 / dx), "fs_max_n": fs,
                                              "cm_max_ns_per_m": 100.0, "fbx_rms_n": 10.0, "converged": True}

@@ -34,7 +34,8 @@ class Plan:
     roughness_um: tuple = ROUGHNESS_UM
     temperature_sweeps: bool = True
     rough_from_hz: float = 500.0          # rough sweeps start here (the smooth one at 500 Hz)
-    temperature_hz: tuple | None = None   # frequencies of the 30 / 60 C sweeps (None: the sweep's)
+    temperature_hz: tuple | None = None   # frequencies of the 30 / 60 C sweeps (None: the sweep's) ...
+    temperature_step_hz: float | None = None   # ... or their step over 500-3500 Hz (None: the plan's; --step sets both)
     history_rq: tuple = (0.0, 0.66)       # surfaces of the time histories (Figs 6-9, 12)
     rough_history_hz: tuple = HISTORY_FREQS   # frequencies of the rough ones
     # rough-friction grid convergence: coupled points (fm, Rq um, T C), each at every ehl.max_dx_m of convergence_dx_m
@@ -55,9 +56,12 @@ PLANS = {
     # Every claim: smooth, Rq 0.3 and 0.66 um 500-3500 Hz at 90 C, Rq 0.3 um at 30 and 60 C, the time
     # histories of Figs 6-9 and 12, and the rough-friction grid convergence: about 130 rough points of
     # about a minute of CPU each, and 9 convergence points of up to about 10 (docs/performance.md).
-    "full": Plan(100.0, {}, "paper resolution: 100 Hz steps, 1024 EHL nodes (rough: dx <= 1 um), 256 positions a "
-                 "cycle; all surfaces and temperatures; rough-friction convergence at dx 1, 0.5, 0.35 um",
-                 convergence_points=CONVERGENCE_POINTS, convergence_dx_m=CONVERGENCE_DX_M),
+    # The 30 and 60 C sweeps (Fig. 10b) take 200 Hz steps: their claim is read at 1700 Hz, on both grids.
+    "full": Plan(100.0, {}, "paper resolution: 100 Hz steps (the 30 and 60 C sweeps 200 Hz), 1024 EHL nodes "
+                 "(rough: dx <= 1 um), 256 positions a cycle; all surfaces and temperatures; rough-friction "
+                 "convergence at dx 1, 0.5, 0.35 um",
+                 temperature_step_hz=200.0, convergence_points=CONVERGENCE_POINTS,
+                 convergence_dx_m=CONVERGENCE_DX_M),
     "quick": Plan(250.0, {"ehl.grid_points": 256, "ehl.max_dx_m": 3e-6, "dynamics.positions_per_cycle": 64},
                   "quick: 250 Hz steps, 256 EHL nodes, 64 positions a cycle"),
     # Rough engagements take tens of minutes at the paper's resolution (docs/performance.md), so this
@@ -99,8 +103,10 @@ def plan_variant(plan: Plan, grid: str = "plan", step_hz: float | None = None) -
                   + ("; convergence at dx " + ", ".join(f"{d * 1e6:g}" for d in dx) + " um" if dx else "") + ")")
     step = plan.step_hz if step_hz is None else float(step_hz)
     if step_hz is not None:
-        label += f"; {step:g} Hz steps"
-    return dataclasses.replace(plan, step_hz=step, overrides=ov, label=label, convergence_dx_m=dx)
+        label += f"; {step:g} Hz steps (every sweep)"
+    t_step = plan.temperature_step_hz if step_hz is None else None
+    return dataclasses.replace(plan, step_hz=step, overrides=ov, label=label, convergence_dx_m=dx,
+                               temperature_step_hz=t_step)
 
 
 # What was checked behind each claim tribodyn fails (shown beside the numbers when the claim fails)
@@ -180,6 +186,13 @@ def _reusable(partial: dict | None, plan: Plan, group: str, key: str, freqs) -> 
     if rows is None or not set(np.round(freqs, 6)) <= set(np.round(rows["mesh_frequency_hz"], 6)):
         return None
     return rows
+
+
+def temperature_frequencies(plan: Plan) -> np.ndarray:
+    """The mesh frequencies of the plan's 30 and 60 C sweeps."""
+    if plan.temperature_hz:
+        return np.asarray(plan.temperature_hz, float)
+    return sweep_frequencies(500.0, 3500.0, plan.temperature_step_hz or plan.step_hz, "up")
 
 
 def history_jobs(plan: Plan, base: Config) -> dict:
@@ -269,7 +282,7 @@ def compute(plan: Plan, workers: int, log=sys.stderr, checkpoint=None, partial: 
             data["timing_s"][f"sweep_rq{rq}"] = time.time() - t0
             checkpoint(data)
         if plan.temperature_sweeps:
-            f_t = np.asarray(plan.temperature_hz, float) if plan.temperature_hz else freqs
+            f_t = temperature_frequencies(plan)
             for t_c in TEMPERATURES[:-1]:
                 old = _reusable(partial, plan, "temperature_sweeps", str(t_c), f_t)
                 if old is not None:
