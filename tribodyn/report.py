@@ -124,6 +124,16 @@ DISAGREEMENTS = {
         "preset (smooth 100 N s/m by construction) the rough peak is 928 N s/m, 9x the smooth (`tribodyn solve "
         "--mesh-frequency 3000 --rq 0.66 --set lubricant.pressure_viscosity=calibrated_cm100 --json`). The rough "
         "friction's grid convergence is below."),
+    "Fbx rms at 1700 Hz rises with roughness": (
+        "Checked: the three surfaces' DTE curves overlap (the claim above), so Fbx follows the friction forces, and "
+        "rough friction at the default dx 1 um is not grid-converged: the grid-convergence table below gives Fs, cm and "
+        "Fbx at dx 1, 0.5 and 0.35 um for 1700 Hz at both roughnesses. A single run at dx 0.5 um gave Rq 0.3 12.44 < "
+        "Rq 0.66 13.13 < smooth 14.41 N (docs/performance.md). The friction level hinges on alpha (Sensitivity)."),
+    "Rq 0.3: Fbx rms at 1700 Hz lowest at 60 C": (
+        "Checked: from 30 to 60 C Fbx falls with the viscosity, as in the paper; from 60 to 90 C, where the paper's "
+        "boundary friction raises it again as the film thins, tribodyn's keeps falling, here and in a single run at "
+        "dx 0.5 um (271.7 > 37.3 > 12.4 N, docs/performance.md). On the reduced grid the claim holds (Sensitivity), "
+        "because grid-scale asperity contacts inflate the boundary friction there."),
     "|Fr| << |Fs|": (
         "Checked: an independent steady solver gives Fr within 0.5 %. The plain ratio holds a one-sample Fr spike "
         "where the pair's load jumps (s = eps - 1); the ratio without it is shown beside. Fr/Fs falls as alpha "
