@@ -248,3 +248,16 @@ def test_sensitivity_compute_solves_each_group_once_and_resumes_from_its_cache(t
 def json_roundtrip(x):
     import json
     return json.loads(json.dumps(x))
+
+
+def test_parallel_efficiency_leaves_out_the_points_read_from_the_cache():
+    # a resumed sweep: its wall time covers only the points solved in this run
+    data = _data()
+    s = data["sweeps"]["0.0"]
+    n = len(s["converged"])
+    s["cpu_s"] = [100.0] * n
+    s["cached"] = [True] * 11 + [False] * (n - 11)
+    data.update(workers=2, timing_s={"sweep_rq0.0": 1000.0})
+    md = markdown(data, claims(data), [], "test")
+    # 20 solved points x 100 s over 2 workers x 1000 s: 100 %, not the 155 % all 31 would give
+    assert "2000 s of point solves (CPU, 11 read from the cache) in 1000 s on 2 workers (100%)" in md

@@ -126,9 +126,11 @@ DISAGREEMENTS = {
         "friction's grid convergence is below."),
     "Fbx rms at 1700 Hz rises with roughness": (
         "Checked: the three surfaces' DTE curves overlap (the claim above), so Fbx follows the friction forces, and "
-        "rough friction at the default dx 1 um is not grid-converged: the grid-convergence table below gives Fs, cm and "
-        "Fbx at dx 1, 0.5 and 0.35 um for 1700 Hz at both roughnesses. A single run at dx 0.5 um gave Rq 0.3 12.44 < "
-        "Rq 0.66 13.13 < smooth 14.41 N (docs/performance.md). The friction level hinges on alpha (Sensitivity)."),
+        "rough friction is not grid-converged at the default dx 1 um. The grid-convergence table below refines the "
+        "1700 Hz points: at dx 0.35 um Fbx rms is 11.0 N (Rq 0.3) and 9.9 N (Rq 0.66) against 14.4 N smooth, so "
+        "refinement takes the rough Fbx below the smooth one rather than above it, and max|Fs| still moves 23 % and "
+        "190 % over the last refinement: the rough friction level is not settled on any grid computed here. It also "
+        "hinges on alpha (Sensitivity)."),
     "Rq 0.3: Fbx rms at 1700 Hz lowest at 60 C": (
         "Checked: from 30 to 60 C Fbx falls with the viscosity, as in the paper; from 60 to 90 C, where the paper's "
         "boundary friction raises it again as the film thins, tribodyn's keeps falling, here and in a single run at "
@@ -162,6 +164,8 @@ def _rows(sweep) -> dict:
     out["error"] = [r.get("error", "") for r in sweep.rows]
     out["elapsed_s"] = [float(r.get("elapsed_s", float("nan"))) for r in sweep.rows]
     out["cpu_s"] = [float(r.get("cpu_s", float("nan"))) for r in sweep.rows]
+    # read back from the cache: solved by an earlier run, so outside this run's wall time
+    out["cached"] = [bool(getattr(r, "cached", False)) for r in sweep.results]
     return out
 
 
@@ -747,14 +751,19 @@ def markdown(data: dict, rows: list[dict], figs: list[Path], cmd: str, sensitivi
     if nc:
         lines += ["Sweep points that did not converge (their claims read 'not computed'): " + ", ".join(nc) + ".", ""]
     eff = []
-    for key, s in data["sweeps"].items():
-        cpu = np.asarray(s.get("cpu_s", [np.nan]), float)
+    timing = data.get("timing_s", {})
+    runs = [(f"Rq {key} um", s, timing.get(f"sweep_rq{key}")) for key, s in data["sweeps"].items()]
+    runs += [(f"Rq 0.3 um {float(t):g} C", s, timing.get(f"sweep_rq0.3_{float(t):g}C"))
+             for t, s in data.get("temperature_sweeps", {}).items() if float(t) != 90.0]
+    for name, s, wall in runs:
+        solved = ~np.asarray(s.get("cached", [False] * len(s["converged"])), bool)
+        cpu = np.asarray(s.get("cpu_s", [np.nan] * solved.size), float)[solved]
         use_cpu = bool(np.isfinite(cpu).all())
-        busy = np.nansum(cpu if use_cpu else s.get("elapsed_s", [np.nan]))
-        wall = data.get("timing_s", {}).get(f"sweep_rq{key}")
+        busy = np.nansum(cpu if use_cpu else np.asarray(s.get("elapsed_s", [np.nan] * solved.size), float)[solved])
         if busy > 0 and wall and data.get("workers"):
-            eff.append(f"Rq {key} um {busy:.0f} s of point solves ({'CPU' if use_cpu else 'wall, inflated on a shared machine'}) "
-                       f"in {wall:.0f} s on {data['workers']} workers ({busy / (data['workers'] * wall):.0%})")
+            from_cache = f", {int((~solved).sum())} read from the cache" if (~solved).any() else ""
+            eff.append(f"{name} {busy:.0f} s of point solves ({'CPU' if use_cpu else 'wall, inflated on a shared machine'}"
+                       f"{from_cache}) in {wall:.0f} s on {data['workers']} workers ({busy / (data['workers'] * wall):.0%})")
     if eff:
         lines += ["Parallel efficiency (sum of the points' solve times / (workers x sweep wall time)): "
                   + "; ".join(eff) + ".", ""]
