@@ -96,12 +96,13 @@ def pieces(s):
     dk.row_scales(s["ah"], S.grid.kern, s["tsub"], s["tdiag"], G, s["da"], s["db"], S.p_scale, S.h_scale, hc, dxw,
                     Jt, W, rs)
     elig, pos = dk.distribution(s["b1"], G, n)
+    cl, cr = dk.distribution_weights(elig)
     kl = 2 * q + 1
     AB = np.empty((n + k, 3 * kl + 1))
     dk.preconditioner_band(s["ah"], S.grid.kern, s["tsub"], s["tdiag"], s["b1"], G, s["isgap"], s["da"], s["db"],
-                             rs, S.p_scale, hc, q, elig, pos, Jt, W, AB)
-    c, row = dk.border(s["ah"], s["b1"], G, s["da"], rs, S.h_scale, hc, S.p_scale, dxw, elig, pos)
-    return dict(rs=rs, elig=elig, pos=pos, AB=AB, c=c, row=row, kl=kl, hc=hc, dxw=dxw)
+                             rs, S.p_scale, hc, q, cl, cr, pos, Jt, W, AB)
+    c, row = dk.border(s["ah"], s["b1"], G, s["da"], rs, S.h_scale, hc, S.p_scale, dxw, cl, cr, pos)
+    return dict(rs=rs, elig=elig, cl=cl, cr=cr, pos=pos, AB=AB, c=c, row=row, kl=kl, hc=hc, dxw=dxw)
 
 
 def expanded(s, pos):
@@ -190,7 +191,7 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     dk.band_solve(AB, me, kl, kl, ipiv, u)
     v = np.random.default_rng(4).standard_normal(me + 1)
     out = np.empty(me + 1)
-    dk.precondition(v, G, P["pos"], P["elig"], AB, kl, ipiv, u, P["row"], float(P["row"] @ u), out)
+    dk.precondition(v, G, P["pos"], P["cl"], P["cr"], AB, kl, ipiv, u, P["row"], float(P["row"] @ u), out)
     ref = distribution_matrix(s, P["elig"]) @ np.linalg.solve(M, v)
     assert np.max(np.abs(out - ref)) <= 1e-8 * np.max(np.abs(ref))
     # GMRES preconditioned by it solves the scaled Newton system to its tolerance
@@ -200,7 +201,7 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     nfft = S.grid.nfft
     its, ok = dk.gmres(b, x, 1e-10, dist.GMRES_MAX, dist.GMRES_CYCLES, G, s["ap"], s["ah"], s["tsub"], s["tdiag"],
                          s["a1"], s["b1"], s["da"], s["db"], S.p_scale, S.h_scale, P["hc"], P["dxw"],
-                         dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["elig"], AB, kl, ipiv, u,
+                         dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["cl"], P["cr"], AB, kl, ipiv, u,
                          P["row"], float(P["row"] @ u))
     assert ok and 0 < its
     assert np.linalg.norm(J @ x - b) <= 1.01e-10 * np.linalg.norm(b)

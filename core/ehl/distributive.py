@@ -31,8 +31,8 @@ import numba as nb
 import numpy as np
 
 from ..errors import ConvergenceError
-from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution, film, gmres,
-                                  kernel_spectrum, preconditioner_band, row_scales)
+from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution,
+                                  distribution_weights, film, gmres, kernel_spectrum, preconditioner_band, row_scales)
 from .fields import CONTACT_FILM_M, OPEN_WIDTH
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
 
@@ -94,20 +94,21 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         rs = np.empty(m)
         row_scales(ah, kern, tsub, tdiag, G, da, db, ps, hs, hc, dxw, Jt, W, rs)
         elig, pos = distribution(b1, G, n)
+        cl, cr = distribution_weights(elig)
         me = n + k
         AB = np.empty((me, 3 * kl + 1))
-        preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, band_q, elig, pos, Jt, W, AB)
+        preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, band_q, cl, cr, pos, Jt, W, AB)
         ipiv = np.empty(me, np.int64)
         if not band_factor(AB, me, kl, kl, ipiv):
             return False, p, theta, h0, it, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail + 1
-        u, row = border(ah, b1, G, da, rs, hs, hc, ps, dxw, elig, pos)
+        u, row = border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos)
         band_solve(AB, me, kl, kl, ipiv, u)
         row_u = np.dot(row, u)
         # inexact Newton: loose while the steps are large, tight near convergence
         rtol = min(rtol_max, max(RTOL_MIN, 1e-2 * last))
         d = np.empty(m)
         gits, conv = gmres(rhs * rs, d, rtol, GMRES_MAX, GMRES_CYCLES, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
-                           hs, hc, dxw, kf, nfft, rs, pos, elig, AB, kl, ipiv, u, row, row_u)
+                           hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, u, row, row_u)
         n_gm += gits
         n_sys += gits
         if not conv:

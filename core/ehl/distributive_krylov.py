@@ -210,7 +210,7 @@ def distribution(b1, G, n):
 @nb.njit(cache=True)
 def distribution_weights(elig):
     """(cl, cr): column j of D is e_j - cl_j e_(j-1) - cr_j e_(j+1), 1/2 where j and its neighbour are
-    both distributed, else 0."""
+    both distributed, else 0 (the one definition of D: the band, its border and the solve use it)."""
     n = elig.shape[0]
     cl, cr = np.zeros(n), np.zeros(n)
     for j in range(1, n - 1):
@@ -223,7 +223,7 @@ def distribution_weights(elig):
 
 
 @nb.njit(cache=True)
-def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, Q, elig, pos, Jt, W, AB):
+def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, Q, cl, cr, pos, Jt, W, AB):
     """The band |node i - node j| <= Q of rs * (J D) in the expanded ordering, into AB (band storage,
     kl = ku = 2 Q + 1: a gap node takes two places). h0 column and load row not included.
     (J D)[i, j] = J[i, j] - cl_j J[i, j - 1] - cr_j J[i, j + 1], from the band rows Jt (W > Q)."""
@@ -231,7 +231,6 @@ def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc,
     kl = 2 * Q + 1
     kv = 2 * kl
     AB[:, :] = 0.0
-    cl, cr = distribution_weights(elig)
     for j in range(n):
         cj = pos[j]
         a, b = cl[j], cr[j]
@@ -261,7 +260,7 @@ def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc,
 
 
 @nb.njit(cache=True)
-def border(ah, b1, G, da, rs, hs, hc, ps, dxw, elig, pos):
+def border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos):
     """The exact h0 column c and load row r of rs * (J D), expanded ordering."""
     n = ah.shape[1]
     k = G.shape[0]
@@ -274,17 +273,16 @@ def border(ah, b1, G, da, rs, hs, hc, ps, dxw, elig, pos):
     row = np.zeros(me)
     for j in range(n):
         v = b1[j]
-        if elig[j]:
-            if j > 0 and elig[j - 1]:
-                v -= 0.5 * b1[j - 1]
-            if j < n - 1 and elig[j + 1]:
-                v -= 0.5 * b1[j + 1]
+        if cl[j] != 0.0:
+            v -= cl[j] * b1[j - 1]
+        if cr[j] != 0.0:
+            v -= cr[j] * b1[j + 1]
         row[pos[j]] = dxw * ps * v * rs[n + k]
     return c, row
 
 
 @nb.njit(cache=True)
-def precondition(v, G, pos, elig, AB, kl, ipiv, u, row, row_u, out):
+def precondition(v, G, pos, cl, cr, AB, kl, ipiv, u, row, row_u, out):
     """out = D M^-1 v, M = [B c; r^T 0] the bordered band (u = B^-1 c, row_u = r . u): the Schur
     complement of the corner gives z = (r . B^-1 f - g) / (r . u), then x = B^-1 f - z u."""
     n = pos.shape[0]
@@ -304,11 +302,10 @@ def precondition(v, G, pos, elig, AB, kl, ipiv, u, row, row_u, out):
         work[i] -= z * u[i]
     for i in range(n):
         s_i = work[pos[i]]
-        if elig[i]:
-            if i > 0 and elig[i - 1]:
-                s_i -= 0.5 * work[pos[i - 1]]
-            if i < n - 1 and elig[i + 1]:
-                s_i -= 0.5 * work[pos[i + 1]]
+        if cl[i] != 0.0:
+            s_i -= cl[i] * work[pos[i - 1]]
+        if cr[i] != 0.0:
+            s_i -= cr[i] * work[pos[i + 1]]
         out[i] = s_i
     for r in range(k):
         out[n + r] = work[pos[G[r]] + 1]
@@ -317,7 +314,7 @@ def precondition(v, G, pos, elig, AB, kl, ipiv, u, row, row_u, out):
 
 @nb.njit(cache=True)
 def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
-          pos, elig, AB, kl, ipiv, u, row, row_u):
+          pos, cl, cr, AB, kl, ipiv, u, row, row_u):
     """Right-preconditioned restarted GMRES(maxit) from x = 0 (modified Gram-Schmidt, Givens rotations).
     Returns (iterations, converged to |b - J x| <= rtol |b|)."""
     m = b.shape[0]
@@ -343,7 +340,7 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
         H[:, :] = 0.0
         done = 0
         for j in range(maxit):
-            precondition(V[j], G, pos, elig, AB, kl, ipiv, u, row, row_u, Z[j])
+            precondition(V[j], G, pos, cl, cr, AB, kl, ipiv, u, row, row_u, Z[j])
             jacobian_apply(Z[j], G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w)
             for i in range(j + 1):
                 h = 0.0
