@@ -13,6 +13,8 @@ import hashlib
 import json
 import multiprocessing
 import os
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -57,9 +59,6 @@ def _exit_with_parent(parent_pid: int) -> None:
     """Pool worker initializer: a daemon thread ends the worker once its parent is gone. A killed
     report or sweep (SIGTERM, SIGKILL) otherwise leaves its workers solving their points for minutes.
     The EHL kernels release the GIL, so the thread runs during a time step."""
-    import threading
-    import time
-
     def watch():
         while os.getppid() == parent_pid:
             time.sleep(PARENT_POLL_S)
