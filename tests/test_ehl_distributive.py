@@ -202,7 +202,7 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     its, ok = dk.gmres(b, x, 1e-10, dist.GMRES_MAX, dist.GMRES_CYCLES, G, s["ap"], s["ah"], s["tsub"], s["tdiag"],
                          s["a1"], s["b1"], s["da"], s["db"], S.p_scale, S.h_scale, P["hc"], P["dxw"],
                          dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["cl"], P["cr"], AB, kl, ipiv, u,
-                         P["row"], float(P["row"] @ u))
+                         P["row"], float(P["row"] @ u), *dk.workspace(S.grid.n, dist.GMRES_MAX, TUNING.distributive_band)[:3])
     assert ok and 0 < its
     assert np.linalg.norm(J @ x - b) <= 1.01e-10 * np.linalg.norm(b)
 

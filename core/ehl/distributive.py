@@ -32,7 +32,8 @@ import numpy as np
 
 from ..errors import ConvergenceError
 from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution,
-                                  distribution_weights, film, gmres, kernel_spectrum, preconditioner_band, row_scales)
+                                  distribution_weights, film, gmres, kernel_spectrum, preconditioner_band, row_scales,
+                                  workspace)
 from .fields import CONTACT_FILM_M, OPEN_WIDTH
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
 
@@ -45,7 +46,7 @@ RTOL_MIN = 1e-7      # GMRES relative residual near convergence (its ceiling: tu
 def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
                      max_iter, h_c, gap_scale, open_width, max_step, tol_dp, tol_load, line_search, nonmonotone,
                      eta0, ln_term, z, p0, rho0, tau0, project_contact_fill, project_fill_bound, band_q,
-                     monotone_from, rtol_max, error_estimate):
+                     monotone_from, rtol_max, error_estimate, work):
     """fischer_burmeister.fb_newton (the iteration of kernels_dense.fb_newton_dense: capped steps,
     backtracking over `line_search` trials with nonmonotone acceptance against the largest of the last
     `nonmonotone` merits, the fill-fraction projections, convergence on max|dp| / p_H, the step and the
@@ -56,7 +57,8 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     bounds the distance to the root, theta / (1 - theta) |step| < tol_dp, with no node changing branch
     in that step (the convergence test of Hairer & Wanner, Solving ODEs II, 2nd ed. 1996, IV.8: it
     saves the last Newton step, which only confirmed that the one before was small).
-    kern: K[|i - j|]; kf, nfft: its circulant spectrum (kernel_spectrum) and length.
+    kern: K[|i - j|]; kf, nfft: its circulant spectrum (kernel_spectrum) and length; work: the arrays
+    of distributive_krylov.workspace.
     Returns (converged, p, theta, h0, iterations, last max step, load error, field evaluations,
     GMRES iterations, Newton steps whose GMRES did not converge); p and theta unclipped."""
     n = p.shape[0]
@@ -78,6 +80,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     kl = 2 * band_q + 1
     dp_part, Kdp = np.empty(n), np.empty(n)
     pt, tt = np.empty(n), np.empty(n)
+    V, Z, H, AB_all, ipiv_all = work
     for it in range(max_iter):
         ap, ah, tsub, tdiag = fb_bands(p, h, f, fh, fp, rho, drho, mm, theta, op, dop, ur, inv_dt, dx, h_c)
         G, isgap, a1, b1, a_part, t_part = reduce_system(resid, da, db, gap)
@@ -96,9 +99,9 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         elig, pos = distribution(b1, G, n)
         cl, cr = distribution_weights(elig)
         me = n + k
-        AB = np.empty((me, 3 * kl + 1))
+        AB = AB_all[:me]
         preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, band_q, cl, cr, pos, Jt, W, AB)
-        ipiv = np.empty(me, np.int64)
+        ipiv = ipiv_all[:me]
         if not band_factor(AB, me, kl, kl, ipiv):
             return False, p, theta, h0, it, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail + 1
         u, row = border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos)
@@ -108,7 +111,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         rtol = min(rtol_max, max(RTOL_MIN, 1e-2 * last))
         d = np.empty(m)
         gits, conv = gmres(rhs * rs, d, rtol, GMRES_MAX, GMRES_CYCLES, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
-                           hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, u, row, row_u)
+                           hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, u, row, row_u, V, Z, H)
         n_gm += gits
         n_sys += gits
         if not conv:
@@ -162,6 +165,9 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
     spec = getattr(S, "distributive_spectrum", None)
     if spec is None:
         spec = S.distributive_spectrum = kernel_spectrum(grid.kern, grid.nfft)
+    work = getattr(S, "distributive_work", None)
+    if work is None or work[0].shape[1] != 2 * grid.n + 1 or work[3].shape[1] != 6 * tu.distributive_band + 4:
+        work = S.distributive_work = workspace(grid.n, GMRES_MAX, tu.distributive_band)
     parabola = grid.x * grid.x / (2.0 * st.req)
     m_old = st.m_old if st.inv_dt else parabola
     ok, p, theta, h0, its, mx, eload, n_sys, n_gm, n_fail = fb_newton_krylov(
@@ -170,7 +176,7 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
         grid.dx, st.w, S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, OPEN_WIDTH, tu.max_step,
         tu.tol_dp, tu.tol_load, tu.fb_line_search, tu.fb_nonmonotone, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0,
         lb.tau0, tu.fb_project_contact_fill, tu.fb_project_fill_bound, tu.distributive_band,
-        tu.distributive_monotone_from, tu.distributive_rtol_max, tu.distributive_error_estimate)
+        tu.distributive_monotone_from, tu.distributive_rtol_max, tu.distributive_error_estimate, work)
     S.n_iter += its
     S.n_factor += its
     S.n_gmres += n_gm

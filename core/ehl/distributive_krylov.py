@@ -8,6 +8,14 @@ import numpy as np
 import rocket_fft  # noqa: F401  (registers numpy.fft / scipy.fft for numba)
 
 
+def workspace(n: int, maxit: int, band_q: int):
+    """(V, Z, H, AB, ipiv): the step kernel's arrays for a grid of n nodes (m <= 2 n + 1 unknowns),
+    allocated once a solver instead of once a Newton step."""
+    kl = 2 * band_q + 1
+    return (np.empty((maxit + 1, 2 * n + 1)), np.empty((maxit, 2 * n + 1)), np.zeros((maxit + 1, maxit)),
+            np.empty((2 * n, 3 * kl + 1)), np.empty(2 * n, np.int64))
+
+
 def kernel_spectrum(kern: np.ndarray, nfft: int) -> np.ndarray:
     """The real spectrum of K's circulant embedding of length nfft >= 2 n - 1 (K symmetric: real)."""
     n = kern.shape[0]
@@ -44,41 +52,48 @@ def film(p, h0, parabola, rough, kf, nfft, Kp, h):
 
 @nb.njit(cache=True)
 def band_factor(AB, m, kl, ku, ipiv):
-    """In place LU (partial pivoting, fill-in up to kl + ku above the diagonal). False if singular."""
+    """In place LU (partial pivoting, fill-in up to kl + ku above the diagonal). False if singular.
+    The inner loops run over contiguous row slices of AB: indexed as AB[c, o + r] they paid numba's
+    negative-index checks per entry and did not vectorise (2.2x slower, the same factors bit for bit)."""
     kv = ku + kl
     ju = 0
     for j in range(m):
         km = min(kl, m - 1 - j)
+        colj = AB[j]
         jp = 0
-        big = abs(AB[j, kv])
+        big = abs(colj[kv])
         for r in range(1, km + 1):
-            a = abs(AB[j, kv + r])
+            a = abs(colj[kv + r])
             if a > big:
                 big, jp = a, r
         ipiv[j] = j + jp
-        if AB[j, kv + jp] == 0.0:
+        if colj[kv + jp] == 0.0:
             return False
         ju = max(ju, min(j + ku + jp, m - 1))
         if jp != 0:
             for c in range(j, ju + 1):
-                t = AB[c, kv + j - c]
-                AB[c, kv + j - c] = AB[c, kv + j + jp - c]
-                AB[c, kv + j + jp - c] = t
-        piv = AB[j, kv]
-        for r in range(1, km + 1):
-            AB[j, kv + r] /= piv
-        for c in range(j + 1, ju + 1):
-            u = AB[c, kv + j - c]
-            if u != 0.0:
+                cc = AB[c]
                 o = kv + j - c
-                for r in range(1, km + 1):
-                    AB[c, o + r] -= AB[j, kv + r] * u
+                t = cc[o]
+                cc[o] = cc[o + jp]
+                cc[o + jp] = t
+        piv = colj[kv]
+        lj = colj[kv + 1:kv + 1 + km]
+        for r in range(km):
+            lj[r] /= piv
+        for c in range(j + 1, ju + 1):
+            o = kv + j - c
+            cc = AB[c, o:o + km + 1]
+            u = cc[0]
+            if u != 0.0:
+                for r in range(km):
+                    cc[r + 1] -= lj[r] * u
     return True
 
 
 @nb.njit(cache=True)
 def band_solve(AB, m, kl, ku, ipiv, b):
-    """b := A^-1 b with band_factor's factors."""
+    """b := A^-1 b with band_factor's factors (contiguous slices, as band_factor)."""
     kv = ku + kl
     for j in range(m):
         km = min(kl, m - 1 - j)
@@ -88,13 +103,20 @@ def band_solve(AB, m, kl, ku, ipiv, b):
             b[l] = b[j]
             b[j] = t
         bj = b[j]
-        for r in range(1, km + 1):
-            b[j + r] -= AB[j, kv + r] * bj
+        if bj != 0.0:
+            lj = AB[j, kv + 1:kv + 1 + km]
+            seg = b[j + 1:j + 1 + km]
+            for r in range(km):
+                seg[r] -= lj[r] * bj
     for j in range(m - 1, -1, -1):
         b[j] /= AB[j, kv]
         bj = b[j]
-        for i in range(max(0, j - kv), j):
-            b[i] -= AB[j, kv + i - j] * bj
+        i0 = max(0, j - kv)
+        cnt = j - i0
+        uj = AB[j, kv - cnt:kv]
+        seg = b[i0:j]
+        for r in range(cnt):
+            seg[r] -= uj[r] * bj
 
 
 # ---------------------------------------------------------------------------------------------
@@ -314,13 +336,12 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, u, row, row_u, out):
 
 @nb.njit(cache=True)
 def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
-          pos, cl, cr, AB, kl, ipiv, u, row, row_u):
+          pos, cl, cr, AB, kl, ipiv, u, row, row_u, V, Z, H):
     """Right-preconditioned restarted GMRES(maxit) from x = 0 (modified Gram-Schmidt, Givens rotations).
+    V (maxit + 1 rows), Z (maxit rows) of at least len(b) columns and H (maxit + 1, maxit): workspace
+    (workspace(); allocated once: fresh arrays of this size cost ~70 us of page faults a call).
     Returns (iterations, converged to |b - J x| <= rtol |b|)."""
     m = b.shape[0]
-    V = np.empty((maxit + 1, m))
-    Z = np.empty((maxit, m))
-    H = np.zeros((maxit + 1, maxit))
     cs, sn, g = np.zeros(maxit), np.zeros(maxit), np.zeros(maxit + 1)
     w = np.empty(m)
     r = b.copy()
