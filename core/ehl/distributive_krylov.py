@@ -157,31 +157,46 @@ def jacobian_apply(v, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, k
 
 @nb.njit(cache=True)
 def band_rows(ap, ah, kern, tsub, tdiag, a1, b1, ps, W, Jt):
-    """Jt[i, W + d] = J[i, t_(i+d)] (unscaled Reynolds rows) for |d| <= W."""
+    """Jt[i, W + d] = J[i, t_(i+d)] (unscaled Reynolds rows) for |d| <= W. The kernel values of each
+    offset are gathered once and a row is filled over contiguous slices without branches (the
+    per-entry kern[abs(d)] lookups and tests made it 3x slower, with the same entries bit for bit)."""
     n = kern.shape[0]
+    nd = 2 * W + 1
+    k0, km, kp = np.empty(nd), np.empty(nd), np.empty(nd)
+    for c in range(nd):
+        d = c - W
+        k0[c] = kern[abs(d)]
+        km[c] = kern[abs(d + 1)]
+        kp[c] = kern[abs(d - 1)]
     for i in range(n):
         a0 = ah[0, i] if i > 0 else 0.0
         a1_ = ah[1, i]
         a2 = ah[2, i] if i < n - 1 else 0.0
-        for d in range(-W, W + 1):
+        row = Jt[i]
+        lo = max(0, W - i)              # the columns of nodes j = i + c - W inside the grid
+        hi = min(nd, n + W - i)
+        for c in range(lo):
+            row[c] = 0.0
+        for c in range(hi, nd):
+            row[c] = 0.0
+        cnt = hi - lo
+        bj = b1[i - W + lo:i - W + hi]
+        seg, s0, sm, sp = row[lo:hi], k0[lo:hi], km[lo:hi], kp[lo:hi]
+        for c in range(cnt):
+            seg[c] = ps * bj[c] * (a1_ * s0[c] + a0 * sm[c] + a2 * sp[c])
+        # the tridiagonal part of d = -1, 0, 1 (the same expressions as the entries above, plus it)
+        for d in range(-1, 2):
             j = i + d
             if j < 0 or j >= n:
-                Jt[i, W + d] = 0.0
                 continue
-            # inlined: a call with array arguments costs ~100 ns (reference counting)
-            e = a1_ * kern[abs(d)] + a0 * kern[abs(d + 1)] + a2 * kern[abs(d - 1)]
-            if d == -1:
-                e += ap[0, i]
-            elif d == 0:
-                e += ap[1, i]
-            elif d == 1:
-                e += ap[2, i]
+            c = W + d
+            e = a1_ * k0[c] + a0 * km[c] + a2 * kp[c] + ap[d + 1, i]
             v = ps * b1[j] * e
             if d == 0:
                 v += tdiag[i] * a1[j]
             elif d == -1:
                 v += tsub[i] * a1[j]
-            Jt[i, W + d] = v
+            row[c] = v
 
 
 @nb.njit(cache=True)
