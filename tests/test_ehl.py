@@ -939,6 +939,45 @@ def test_krylov_and_dense_newton_give_the_same_engagement(rq_m, window):
         assert np.max(np.abs(a - b)) <= (2e-3 if rq_m == 0 else 1e-6) * np.max(np.abs(b)), name
 
 
+def test_active_set_krylov_kernel_solves_the_bordered_newton_system():
+    # the smooth path's Newton step (linear_krylov.active_set_krylov: band LU and GMRES in one numba
+    # call) on a Newton state of a smooth engagement: J d = res for the dense bordered Jacobian
+    # (kernels_dense.bordered_jacobian), to the GMRES tolerance asked (1e-10)
+    from tribodyn.core.ehl import kernels_dense as kd
+    from tribodyn.core.ehl import linear_krylov as lk
+    seen = {}
+    original = lk.BandedKrylov.active_set
+
+    def spy(self, p, F, st, fixed, res):
+        if "p" not in seen and st.inv_dt:
+            seen.update(S=self.S, p=p.copy(), F=F, st=st, fixed=fixed.copy(), res=res.copy())
+        return original(self, p, F, st, fixed, res)
+    lk.BandedKrylov.active_set = spy
+    try:
+        kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)
+        ehl.solve_engagement(kin, LUB90, Roughness(), GEAR, EHLOptions(grid_points=384, max_dx_m=1e-6,
+                                                                       linear_solver="krylov"))
+    finally:
+        lk.BandedKrylov.active_set = original
+    S, st = seen["S"], seen["st"]
+    grid, n = S.grid, S.grid.n
+    ap, ah = fd.bands(seen["p"], seen["F"], st, grid.dx, seen["fixed"])
+    J = np.empty((n + 1, n + 1))
+    rsd = kd.bordered_jacobian(ap, ah, grid.kern, grid.dx / st.w, S.p_scale, S.h_scale, J)
+    J /= rsd[:, None]
+    t = S.tuning
+    V, Z, H = np.empty((t.krylov_max + 1, n + 1)), np.empty((t.krylov_max, n + 1)), np.zeros((t.krylov_max + 1, t.krylov_max))
+    res = seen["res"]
+    d, rs, its, status = lk.active_set_krylov(ap, ah, grid.kern, lk.kernel_spectrum(grid.kern, grid.nfft), grid.nfft,
+                                              t.krylov_band, S.p_scale, S.h_scale, st.w / (grid.dx * S.p_scale),
+                                              grid.dx / st.w, res, 1e-10, t.krylov_max, t.krylov_restarts, V, Z, H)
+    assert status == 0 and its > 1
+    assert np.linalg.norm(rs * (J @ d - res)) <= 1.01e-10 * np.linalg.norm(rs * res)
+    ref = np.linalg.solve(J, res)
+    # measured: residual 2.2e-11, step 1.9e-10 relative off the dense solve (18 GMRES products)
+    assert np.max(np.abs(d - ref)) <= 1e-8 * np.max(np.abs(ref))
+
+
 def test_warm_start_from_the_previous_feedback_gives_the_same_engagement_in_fewer_iterations():
     # the Eq. 12 loop hands each engagement the last one's per-step solutions (core.coupling.ehl_step)
     kin = ehl.example_kinematics(3000.0, window=(0.30, 0.31), points=11)

@@ -9,22 +9,6 @@ import scipy.linalg as sla
 
 from . import kernels as kern
 from .fields import CONTACT_FILM_M, Step, theta_apply
-from .grid import Grid
-
-
-def jacobian_matvec(ap, ah, grid: Grid, w: float, p_scale: float, h_scale: float, row_scale):
-    """v -> row_scale * J v for the bordered Jacobian in scaled unknowns (dp / p_scale, dh0 / h_scale),
-    matrix-free: J = [[A_p + A_h K, A_h 1], [dx / w, 0]], K applied by FFT."""
-    n, dx = grid.n, grid.dx
-
-    def mv(v):
-        dp = v[:n] * p_scale
-        dh = grid.deflect(dp) + v[n] * h_scale
-        y = np.empty(n + 1)
-        y[:n] = kern.band_apply(ap, dp) + kern.band_apply(ah, dh)
-        y[n] = dx / w * dp.sum()
-        return y * row_scale
-    return mv
 
 
 def gmres(mv, psolve, b, rtol, maxit, restarts):

@@ -4,54 +4,181 @@ with the bordering (h0 column, load row; Fischer-Burmeister: the gap-branch node
 eliminated exactly by a small Schur complement. O(N log N) an iteration instead of a dense LU's O(N^3)."""
 from __future__ import annotations
 
+import math
+
+import numba as nb
 import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
 
 from . import kernels_dense as kd
+from .distributive_krylov import band_factor, band_solve, deflect, kernel_spectrum
 from .fields import CONTACT_FILM_M, bands
-from .gmres import FBSystem, fb_operator, gmres, inexact_rtol, jacobian_matvec
+from .gmres import FBSystem, fb_operator, gmres, inexact_rtol
+from .kernels import band_apply
+
+
+@nb.njit(cache=True)
+def _active_set_apply(v, ap, ah, kf, nfft, ps, hs, dxw, rs, y):
+    """y = rs * (J v) for the bordered Jacobian in scaled unknowns (dp / p_s, dh0 / h_s), matrix-free:
+    J = [[A_p + A_h K, A_h 1], [dx / w, 0]], K applied by FFT."""
+    n = ap.shape[1]
+    dp = np.empty(n)
+    for i in range(n):
+        dp[i] = v[i] * ps
+    dh = np.empty(n)
+    deflect(dp, kf, nfft, dh)
+    for i in range(n):
+        dh[i] += v[n] * hs
+    y1 = band_apply(ap, dp)
+    y2 = band_apply(ah, dh)
+    for i in range(n):
+        y[i] = (y1[i] + y2[i]) * rs[i]
+    y[n] = dxw * dp.sum() * rs[n]
+
+
+@nb.njit(cache=True)
+def _active_set_precondition(r, AB, q, ipiv, g, lg, out):
+    """out = M^-1 r: the band of the Reynolds block, the h0 column and load row by a Schur complement."""
+    n = g.shape[0]
+    y = r[:n].copy()
+    band_solve(AB, n, q, q, ipiv, y)
+    z = (y.sum() - r[n]) / lg
+    for i in range(n):
+        out[i] = y[i] - g[i] * z
+    out[n] = z
+
+
+@nb.njit(cache=True, nogil=True)
+def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, dxw_inv_load, dxw, res, rtol, maxit, restarts, V, Z, H):
+    """BandedKrylov.active_set's Newton step in one call: the band of the scaled Jacobian
+    (kernels_dense.banded_jacobian) by band LU, and right-preconditioned restarted GMRES(maxit) as
+    gmres.gmres (classical Gram-Schmidt twice, Givens rotations, the true residual checked at each
+    restart) with the deflection by FFT. dxw_inv_load: the load row's scale w / (dx p_s); V, Z, H:
+    workspace of maxit + 1, maxit rows of at least n + 1 columns and (maxit + 1, maxit).
+    Returns (d, row scales, GMRES iterations (matrix products), status: 0 converged, 1 singular band,
+    2 GMRES short of rtol)."""
+    n = ap.shape[1]
+    m = n + 1
+    ab = np.zeros((3 * q + 1, n))
+    col = np.empty(n)
+    rs = np.empty(m)
+    kd.banded_jacobian(ap, ah, kern, q, ps, hs, ab, col, rs)
+    rs[n] = dxw_inv_load
+    x = np.zeros(m)
+    AB = np.ascontiguousarray(ab.T)          # LAPACK band storage, transposed: band_factor's layout
+    ipiv = np.empty(n, np.int64)
+    if not band_factor(AB, n, q, q, ipiv):
+        return x, rs, 0, 1
+    g = col.copy()
+    band_solve(AB, n, q, q, ipiv, g)
+    lg = g.sum()
+    if lg == 0.0 or not np.isfinite(lg):
+        return x, rs, 0, 1
+    b = res * rs
+    nb_ = np.sqrt(np.sum(b * b))
+    if nb_ == 0.0:
+        return x, rs, 0, 0
+    total = 0
+    r = b.copy()
+    w = np.empty(m)
+    h = np.empty(maxit + 1)
+    cs, sn, gg = np.zeros(maxit), np.zeros(maxit), np.zeros(maxit + 1)
+    for _ in range(restarts):
+        beta = np.sqrt(np.sum(r * r))
+        if beta <= rtol * nb_:
+            return x, rs, total, 0
+        H[:, :] = 0.0
+        gg[:] = 0.0
+        gg[0] = beta
+        for l in range(m):
+            V[0, l] = r[l] / beta
+        k_used = 0
+        for k in range(maxit):
+            _active_set_precondition(V[k], AB, q, ipiv, g, lg, Z[k])
+            _active_set_apply(Z[k], ap, ah, kf, nfft, ps, hs, dxw, rs, w)
+            for i in range(k + 1):
+                h[i] = 0.0
+            for sweep in range(2):            # classical Gram-Schmidt, twice
+                for i in range(k + 1):
+                    s = 0.0
+                    for l in range(m):
+                        s += V[i, l] * w[l]
+                    H[i, k] = s
+                for i in range(k + 1):
+                    s = H[i, k]
+                    for l in range(m):
+                        w[l] -= s * V[i, l]
+                    h[i] += s
+            hn = np.sqrt(np.sum(w * w))
+            for i in range(k + 1):
+                H[i, k] = h[i]
+            H[k + 1, k] = hn
+            for i in range(k):
+                a, c = H[i, k], H[i + 1, k]
+                H[i, k] = cs[i] * a + sn[i] * c
+                H[i + 1, k] = -sn[i] * a + cs[i] * c
+            den = math.hypot(H[k, k], H[k + 1, k])
+            if den > 0:
+                cs[k], sn[k] = H[k, k] / den, H[k + 1, k] / den
+            else:
+                cs[k], sn[k] = 1.0, 0.0
+            H[k, k], H[k + 1, k] = den, 0.0
+            gg[k + 1] = -sn[k] * gg[k]
+            gg[k] = cs[k] * gg[k]
+            k_used = k + 1
+            total += 1
+            if abs(gg[k + 1]) <= 0.5 * rtol * nb_ or hn == 0.0:
+                break
+            for l in range(m):
+                V[k + 1, l] = w[l] / hn
+        y = np.zeros(k_used)
+        for i in range(k_used - 1, -1, -1):
+            s = gg[i]
+            for l in range(i + 1, k_used):
+                s -= H[i, l] * y[l]
+            y[i] = s / H[i, i]
+        for i in range(k_used):
+            for l in range(m):
+                x[l] += y[i] * Z[i, l]
+        _active_set_apply(x, ap, ah, kf, nfft, ps, hs, dxw, rs, w)
+        for l in range(m):
+            r[l] = b[l] - w[l]
+        total += 1
+    ok = np.sqrt(np.sum(r * r)) <= rtol * nb_ and np.all(np.isfinite(x))
+    return x, rs, total, 0 if ok else 2
 
 
 class BandedKrylov:
     def __init__(self, S):
         self.S = S
+        self.work = None         # active_set_krylov's arrays, allocated once a grid
 
     def reset(self):
         pass
 
     def active_set(self, p, F, st, fixed, res):
-        """The active set's Newton step; sets S.row_scale; None if GMRES does not converge."""
+        """The active set's Newton step (active_set_krylov: one numba call); sets S.row_scale; None if
+        the band is singular or GMRES does not converge."""
         S = self.S
         grid, n, dx = S.grid, S.grid.n, S.grid.dx
-        ps, hs, q = S.p_scale, S.h_scale, S.tuning.krylov_band
+        t = S.tuning
         ap, ah = bands(p, F, st, dx, fixed)
-        ab = np.zeros((3 * q + 1, n))
-        col = np.empty(n)
-        rs = np.empty(n + 1)
-        kd.banded_jacobian(ap, ah, grid.kern, q, ps, hs, ab, col, rs)
-        rs[n] = st.w / (dx * ps)              # load row scaled to all ones
-        lu, piv, info = lapack.dgbtrf(ab, q, q, overwrite_ab=True)
-        if info != 0:
-            return None
-        g, _ = lapack.dgbtrs(lu, q, q, col, piv)
-        lg = g.sum()
-        if lg == 0.0 or not np.isfinite(lg):
+        if self.work is None or self.work[0].shape[1] != n + 1 or self.work[1].shape[0] != t.krylov_max:
+            self.work = (np.empty((t.krylov_max + 1, n + 1)), np.empty((t.krylov_max, n + 1)),
+                         np.zeros((t.krylov_max + 1, t.krylov_max)), kernel_spectrum(grid.kern, grid.nfft))
+        V, Z, H, kf = self.work
+        d, rs, its, status = active_set_krylov(
+            ap, ah, grid.kern, kf, int(grid.nfft), int(t.krylov_band), S.p_scale, S.h_scale, st.w / (dx * S.p_scale),
+            dx / st.w, np.ascontiguousarray(res, dtype=float), inexact_rtol(S, t.krylov_rtol_max), int(t.krylov_max),
+            int(t.krylov_restarts), V, Z, H)
+        if status == 1:
             return None
         S.row_scale = rs
         S.n_factor += 1
-
-        def psolve(r):
-            y, _ = lapack.dgbtrs(lu, q, q, r[:n], piv)
-            z = (y.sum() - r[n]) / lg
-            return np.concatenate([y - g * z, [z]])
-
-        mv = jacobian_matvec(ap, ah, grid, st.w, ps, hs, rs)
-        t = S.tuning
-        d, its, ok = gmres(mv, psolve, res * rs, inexact_rtol(S, t.krylov_rtol_max), t.krylov_max, t.krylov_restarts)
         S.n_gmres += its
         S.n_fft += its
-        return d if ok else None
+        return d if status == 0 else None
 
     def fischer_burmeister(self, sy: FBSystem):
         """(d, row scales) of the reduced Fischer-Burmeister system, or None. Preconditioner: the band
