@@ -968,7 +968,7 @@ def test_active_set_krylov_kernel_solves_the_bordered_newton_system():
     t = S.tuning
     V, Z, H = np.empty((t.krylov_max + 1, n + 1)), np.empty((t.krylov_max, n + 1)), np.zeros((t.krylov_max + 1, t.krylov_max))
     res = seen["res"]
-    d, rs, its, status = lk.active_set_krylov(ap, ah, grid.kern, lk.kernel_spectrum(grid.kern, grid.nfft), grid.nfft,
+    d, rs, its, status = lk.active_set_krylov(ap, ah, grid.kern, grid.kf, grid.nfft,
                                               t.krylov_band, S.p_scale, S.h_scale, st.w / (grid.dx * S.p_scale),
                                               grid.dx / st.w, res, 1e-10, t.krylov_max, t.krylov_restarts, V, Z, H)
     assert status == 0 and its > 1

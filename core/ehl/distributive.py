@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import ConvergenceError
 from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution,
-                                  distribution_weights, film, gmres, kernel_spectrum, preconditioner_band, row_scales,
+                                  distribution_weights, film, gmres, preconditioner_band, row_scales,
                                   workspace)
 from .fields import CONTACT_FILM_M, OPEN_WIDTH
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
@@ -162,9 +162,7 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
     last step, load error); ConvergenceError naming the step if it does not converge."""
     from .fischer_burmeister import GAP_SCALE, solution      # that module calls this one
     grid, lb, tu = S.grid, S.lb, S.tuning
-    spec = getattr(S, "distributive_spectrum", None)
-    if spec is None:
-        spec = S.distributive_spectrum = kernel_spectrum(grid.kern, grid.nfft)
+    spec = grid.kf
     work = getattr(S, "distributive_work", None)
     if work is None or work[0].shape[1] != 2 * grid.n + 1 or work[3].shape[1] != 6 * tu.distributive_band + 4:
         work = S.distributive_work = workspace(grid.n, GMRES_MAX, tu.distributive_band)

@@ -7,6 +7,8 @@ import numpy as np
 import scipy.fft as sfft
 import scipy.linalg as sla
 
+from .distributive_krylov import deflect, kernel_spectrum
+
 DENSE_DEFLECTION_MAX_N = 256     # up to this N the dense Toeplitz product beats the FFT's call overhead
 
 
@@ -23,16 +25,16 @@ class Grid:
         self.kern = influence(d, self.dx, e_prime_pa)          # K[|i - j|]
         # circulant embedding of the Toeplitz K in a fast FFT length >= 2N - 1 (2N itself can be slow)
         self.nfft = sfft.next_fast_len(2 * self.n - 1, real=True)
-        circ = np.zeros(self.nfft)
-        circ[: self.n] = self.kern
-        circ[self.nfft - self.n + 1:] = self.kern[:0:-1]
-        self.kf = sfft.rfft(circ)
+        self.kf = kernel_spectrum(self.kern, self.nfft)          # real: K is symmetric
         self._dense = None
 
     def deflect(self, p: np.ndarray) -> np.ndarray:
         if self.n <= DENSE_DEFLECTION_MAX_N:
             return self.dense @ p
-        return sfft.irfft(sfft.rfft(p, self.nfft) * self.kf, self.nfft)[: self.n]
+        # the numba kernel (rocket-fft): scipy.fft's Python layers cost ~4x the transform at N 1024
+        out = np.empty(self.n)
+        deflect(np.ascontiguousarray(p, dtype=float), self.kf, self.nfft, out)
+        return out
 
     @property
     def dense(self) -> np.ndarray:

@@ -12,7 +12,7 @@ import scipy.linalg as sla
 from scipy.linalg import lapack
 
 from . import kernels_dense as kd
-from .distributive_krylov import band_factor, band_solve, deflect, kernel_spectrum
+from .distributive_krylov import band_factor, band_solve, deflect
 from .fields import CONTACT_FILM_M, bands
 from .gmres import FBSystem, fb_operator, gmres, inexact_rtol
 from .kernels import band_apply
@@ -166,10 +166,10 @@ class BandedKrylov:
         ap, ah = bands(p, F, st, dx, fixed)
         if self.work is None or self.work[0].shape[1] != n + 1 or self.work[1].shape[0] != t.krylov_max:
             self.work = (np.empty((t.krylov_max + 1, n + 1)), np.empty((t.krylov_max, n + 1)),
-                         np.zeros((t.krylov_max + 1, t.krylov_max)), kernel_spectrum(grid.kern, grid.nfft))
-        V, Z, H, kf = self.work
+                         np.zeros((t.krylov_max + 1, t.krylov_max)))
+        V, Z, H = self.work
         d, rs, its, status = active_set_krylov(
-            ap, ah, grid.kern, kf, int(grid.nfft), int(t.krylov_band), S.p_scale, S.h_scale, st.w / (dx * S.p_scale),
+            ap, ah, grid.kern, grid.kf, int(grid.nfft), int(t.krylov_band), S.p_scale, S.h_scale, st.w / (dx * S.p_scale),
             dx / st.w, np.ascontiguousarray(res, dtype=float), inexact_rtol(S, t.krylov_rtol_max), int(t.krylov_max),
             int(t.krylov_restarts), V, Z, H)
         if status == 1:
