@@ -24,7 +24,7 @@ class Grid:
         d = np.arange(self.n) * self.dx
         self.kern = influence(d, self.dx, e_prime_pa)          # K[|i - j|]
         # circulant embedding of the Toeplitz K in a fast FFT length >= 2N - 1 (2N itself can be slow)
-        self.nfft = sfft.next_fast_len(2 * self.n - 1, real=True)
+        self.nfft = fft_length(2 * self.n - 1)
         self.kf = kernel_spectrum(self.kern, self.nfft)          # real: K is symmetric
         self._dense = None
 
@@ -41,6 +41,35 @@ class Grid:
         if self._dense is None:
             self._dense = sla.toeplitz(self.kern)
         return self._dense
+
+
+def fft_length(m: int) -> int:
+    """The 5-smooth length L = 2^a 3^b 5^c >= m of least estimated pocketfft cost L (a + 2.7 b + 3 c):
+    scipy's next_fast_len takes the smallest, and many radix-3 passes make that slower than a larger
+    length (a deflection at N 1213, rfft and irfft by rocket-fft, interleaved: 2430 = 2 3^5 5 35.5 us,
+    2560 = 2^9 5 25.0 us; N 2424: 4860 55 us, 5120 43 us; N 1595: 3200 32 us, 4096 39 us, as the model
+    has it; it misses by 6 % at N 1796 and 15 % at N 3462, where it takes 4096 and 8192)."""
+    best, cost = 0, math.inf
+    p2 = 1
+    for a in range(64):
+        p3 = p2
+        for b in range(64):
+            p5 = p3
+            for c in range(64):
+                if p5 >= m:
+                    if p5 <= 2 * m:
+                        est = p5 * (a + 2.7 * b + 3.0 * c)
+                        if est < cost:
+                            best, cost = p5, est
+                    break
+                p5 *= 5
+            if p3 >= m:
+                break
+            p3 *= 3
+        if p2 >= m:
+            break
+        p2 *= 2
+    return best
 
 
 def influence(d: np.ndarray, dx: float, e_prime: float) -> np.ndarray:
