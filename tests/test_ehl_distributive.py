@@ -125,6 +125,22 @@ def test_fft_deflection_equals_the_dense_toeplitz_product():
         assert np.max(np.abs(out - ref)) <= 1e-12 * np.max(np.abs(ref)), nfft
 
 
+def test_fft_length_is_a_5_smooth_embedding_length():
+    # the deflection's circulant length (grid.fft_length): at least 2 n - 1 (the embedding is exact,
+    # test above), 5-smooth (pocketfft's fast radices), within 2x, and the grids it was measured on
+    # get the lengths measured fastest (rfft + irfft, docstring): not 2430 at N 1213, 4860 at N 2424
+    from tribodyn.core.ehl.grid import fft_length
+    for n in (100, 256, 517, 1024, 1213, 1595, 1796, 2424, 3462, 5000):
+        m = 2 * n - 1
+        L = fft_length(m)
+        r = L
+        for f in (2, 3, 5):
+            while r % f == 0:
+                r //= f
+        assert r == 1 and m <= L <= 2 * m, (n, L)
+    assert [fft_length(2 * n - 1) for n in (1213, 2424, 1595, 1796, 3462)] == [2560, 5120, 3200, 3600, 7200]
+
+
 def test_matrix_free_operator_is_the_dense_jacobian_product(newton_state):
     s = newton_state
     S, n, G = s["S"], s["n"], s["G"]

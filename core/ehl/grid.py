@@ -44,11 +44,11 @@ class Grid:
 
 
 def fft_length(m: int) -> int:
-    """The 5-smooth length L = 2^a 3^b 5^c >= m of least estimated pocketfft cost L (a + 2.7 b + 3 c):
+    """The 5-smooth length L = 2^a 3^b 5^c >= m of least estimated pocketfft cost L (a + 2 b + 2.5 c).
     scipy's next_fast_len takes the smallest, and many radix-3 passes make that slower than a larger
-    length (a deflection at N 1213, rfft and irfft by rocket-fft, interleaved: 2430 = 2 3^5 5 35.5 us,
-    2560 = 2^9 5 25.0 us; N 2424: 4860 55 us, 5120 43 us; N 1595: 3200 32 us, 4096 39 us, as the model
-    has it; it misses by 6 % at N 1796 and 15 % at N 3462, where it takes 4096 and 8192)."""
+    length. The weights fit every comparison measured (a deflection, rfft and irfft by rocket-fft,
+    interleaved): N 1213 2430 35.5 us / 2560 25.0 us; N 2424 4860 55 / 5120 43; N 1595 3200 32 /
+    4096 39; N 1796 3600 37 / 4096 39; N 3462 7200 45 / 8192 52 (the length taken first)."""
     best, cost = 0, math.inf
     p2 = 1
     for a in range(64):
@@ -58,7 +58,7 @@ def fft_length(m: int) -> int:
             for c in range(64):
                 if p5 >= m:
                     if p5 <= 2 * m:
-                        est = p5 * (a + 2.7 * b + 3.0 * c)
+                        est = p5 * (a + 2.0 * b + 2.5 * c)
                         if est < cost:
                             best, cost = p5, est
                     break
