@@ -57,14 +57,20 @@ def window_kinematics(s_c: float, freq: float, grid: int, steps: int, max_dx: fl
 
 
 class _Counter:
-    """Counts the distributive kernel's GMRES iterations (wraps distributive.fb_newton_krylov)."""
+    """Counts the distributive kernel's GMRES iterations and its CPU time (wraps
+    distributive.fb_newton_krylov)."""
 
     def __init__(self):
         self.gmres = self.newton = self.fails = 0
+        self.cpu = 0.0                # in the steps after the first (those the step time is taken over)
+        self.stamps = []
         self.kernel = ehl_distributive.fb_newton_krylov
 
     def __call__(self, *args):
+        t = time.process_time()
         out = self.kernel(*args)
+        if self.stamps:
+            self.cpu += time.process_time() - t
         self.newton += out[4]
         self.gmres += out[8]
         self.fails += out[9]
@@ -72,13 +78,14 @@ class _Counter:
 
 
 def run(kin, lub, rough, opts, reps, tuning=None):
-    """(result of the first run, ms a step (median of reps), GMRES its of one run)."""
-    per = []
+    """(result of the first run, ms a step (median of reps), GMRES its of one run, kernel CPU ms a step
+    (median of reps: the time inside the distributive kernel, without the Python step around it))."""
+    per, kern = [], []
     res = gm = None
     for _ in range(reps):
         counter = _Counter()
         ehl_distributive.fb_newton_krylov = counter
-        stamps = []
+        stamps = counter.stamps
         try:
             t0 = time.perf_counter()
             r = ehl.solve_engagement(kin, lub, rough, Config().gear, opts, keep_states=True, tuning=tuning,
@@ -87,9 +94,10 @@ def run(kin, lub, rough, opts, reps, tuning=None):
             ehl_distributive.fb_newton_krylov = counter.kernel
         st = np.diff(np.concatenate([[t0], stamps]))
         per.append(st[1:].mean())
+        kern.append(counter.cpu / max(len(stamps) - 1, 1))
         if res is None:
             res, gm = r, counter
-    return res, float(np.median(per) * 1e3), gm
+    return res, float(np.median(per) * 1e3), gm, float(np.median(kern) * 1e3)
 
 
 def agreement(a, b):
@@ -137,7 +145,7 @@ def main(argv=None):
         ehl.solve_engagement(warm, lub, Roughness.from_rq(0.66e-6), Config().gear,
                              EHLOptions(grid_points=a.grid, max_dx_m=a.max_dx, linear_solver=ls))
     solvers = (a.only,) if a.only else ("reuse", "distributive")
-    rows = []
+    rows, only = [], []
     for w in a.windows.split(","):
         s_c, rq, f = parse(w)
         kin = window_kinematics(s_c, f, a.grid, a.steps, a.max_dx)
@@ -145,13 +153,14 @@ def main(argv=None):
         out = {}
         for ls in solvers:
             opts = EHLOptions(grid_points=a.grid, max_dx_m=a.max_dx, linear_solver=ls)
-            res, ms, gm = run(kin, lub, rough, opts, a.reps, tuning if ls == "distributive" else None)
+            res, ms, gm, kms = run(kin, lub, rough, opts, a.reps, tuning if ls == "distributive" else None)
             its = res.newton_iterations[1:]
             out[ls] = (res, ms)
             extra = ""
             if ls == "distributive":
                 extra = (f", GMRES its/step {gm.gmres / its.size:.1f} ({gm.gmres / max(gm.newton, 1):.1f}/Newton), "
-                         f"GMRES not converged {gm.fails}")
+                         f"GMRES not converged {gm.fails}, kernel CPU {kms:.2f} ms/step")
+                only.append((ms, kms, its.mean()))
             print(f"{w:>16} {ls:>12}: N {res.grid_points}, {its.size} steps, {ms:7.2f} ms/step, Newton its/step "
                   f"{its.mean():5.2f}{extra}, split steps {int(np.count_nonzero(res.step_splits))}"
                   + (f", notes {[n for n in res.notes if 'grid-converged' not in n]}" if len(res.notes) > 1 else ""),
@@ -169,6 +178,10 @@ def main(argv=None):
               f"(ratio of the means {tb.mean() / tx.mean():.2f}, per window {np.min(tb / tx):.2f}-{np.max(tb / tx):.2f}); "
               f"Newton its/step {np.mean([r[5] for r in rows]):.2f}; worst agreement max|dp|/pH "
               f"{max(r[3] for r in rows):.1e}, outputs {max(max(r[4].values()) for r in rows):.1e}")
+    if only:
+        o = np.array(only)
+        print(f"distributive, all windows: {o[:, 0].mean():.2f} ms/step (kernel CPU {o[:, 1].mean():.2f}), "
+              f"Newton its/step {o[:, 2].mean():.2f}")
     print(f"uptime: {os.popen('uptime').read().strip()}")
 
 
