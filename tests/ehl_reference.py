@@ -73,3 +73,34 @@ def fb_jacobian_dense(S, p, F, da, db, gap, st: fd.Step):
     J[n + idx, n + idx] = -db
     J[n, n] = J[2 * n - 1, 2 * n - 1] = 1.0
     return J
+
+
+def friction_forces_reference(p, F, st, u1k, u2k, grid, lb, face, form):
+    """results.friction_forces in numpy operations (the kernel _friction_sums is tested against it)."""
+    from tribodyn.core.ehl.results import film_weight
+    area = grid.dx * face
+    w = film_weight(F)
+    wb = 1.0 - w
+    h = np.maximum(np.where(F.contact, CONTACT_FILM_M, F.h), CONTACT_FILM_M)
+
+    def couette(du):
+        if form == "eyring":
+            return lb.tau0 * np.arcsinh(F.eta * du / (lb.tau0 * h))
+        return F.etas * du / h
+    dpdx = np.gradient(p, grid.dx)
+    cm = area * np.sum(w * F.etas / h)
+    du_k = u2k - u1k
+    du = st.u2 - st.u1
+    tb_k = lb.mu_b * p * np.sign(du_k)
+    tb = lb.mu_b * p * np.sign(du)
+    fs = area * np.sum(wb * tb_k + w * couette(du_k))
+    roll = 0.5 * h * dpdx
+    fr = area * np.sum(w * roll)
+    tcv = couette(du)
+    tc = np.sum(w * tcv)
+    f1 = area * (tc - np.sum(w * roll) + np.sum(wb * tb))
+    f2 = area * (tc + np.sum(w * roll) + np.sum(wb * tb))
+    tv1 = w * (tcv - roll)
+    tv2 = w * (tcv + roll)
+    power = area * np.sum(tv2 * st.u2 - tv1 * st.u1 + wb * tb * du)
+    return cm, fs, fr, f1, f2, power

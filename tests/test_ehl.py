@@ -27,7 +27,7 @@ from tribodyn.core.config import Config, EHLOptions, GearPair, Roughness
 from tribodyn.core.errors import ConvergenceError, InputError
 from tribodyn.core.exchange import PairKinematics, PairLubrication
 
-from ehl_reference import fb_jacobian_dense, fb_system_reference
+from ehl_reference import fb_jacobian_dense, fb_system_reference, friction_forces_reference
 
 GEAR = GearPair()
 EP = hertz.effective_modulus(GEAR.youngs_modulus_pa, GEAR.poisson_ratio)
@@ -976,6 +976,35 @@ def test_active_set_krylov_kernel_solves_the_bordered_newton_system():
     ref = np.linalg.solve(J, res)
     # measured: residual 2.2e-11, step 1.9e-10 relative off the dense solve (18 GMRES products)
     assert np.max(np.abs(d - ref)) <= 1e-8 * np.max(np.abs(ref))
+
+
+@pytest.mark.parametrize("rq_m", [0.0, 0.66e-6])
+def test_friction_kernel_is_the_numpy_sums(rq_m, monkeypatch):
+    # results.friction_forces sums cm, Fs, Fr, F1, F2 and the friction power in one numba pass; the
+    # numpy form (tests/ehl_reference) is the reference: the smooth (active set: w 0 or 1) and the
+    # rough (Fischer-Burmeister: smoothstep weights, asperity contacts) states of a window, both
+    # film-shear forms. Measured: 2e-15 relative; asserted 1e-12 (summation order only)
+    from tribodyn.core.ehl import engagement as eng
+    from tribodyn.core.ehl import results as res
+    seen = []
+
+    def spy(*a):
+        seen.append(a)
+        return res.friction_forces(*a)
+    monkeypatch.setattr(eng, "friction_forces", spy)
+    kin = ehl.example_kinematics(3000.0, window=(0.86, 0.875), points=11)
+    ehl.solve_engagement(kin, LUB90, Roughness.from_rq(rq_m) if rq_m else Roughness(), GEAR,
+                         EHLOptions(grid_points=256, max_dx_m=3e-6))
+    assert len(seen) >= 5
+    for a in seen:
+        for form in ("paper", "eyring"):
+            got = res.friction_forces(*a[:-1], form)
+            ref = friction_forces_reference(*a[:-1], form)
+            for g, r, name in zip(got, ref, ("cm", "fs", "fr", "f1", "f2", "power")):
+                assert abs(g - r) <= 1e-12 * max(abs(r), 1e-300), (name, form, g, r)
+    if rq_m:
+        F = seen[-1][1]
+        assert np.any((F.h > ehl.CONTACT_FILM_M * 1.001) & (F.h < ehl.CONTACT_FILM_M * 1.1)), "no blended node"
 
 
 def test_warm_start_from_the_previous_feedback_gives_the_same_engagement_in_fewer_iterations():

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 
 from ..exchange import PairLubrication
@@ -109,13 +110,6 @@ class EngagementResult:
                                rs(self.rolling_friction_n))
 
 
-def couette(F: Fields, du, lb: Lub, form: str):
-    h = np.maximum(np.where(F.contact, CONTACT_FILM_M, F.h), CONTACT_FILM_M)
-    if form == "eyring":
-        return lb.tau0 * np.arcsinh(F.eta * du / (lb.tau0 * h))
-    return F.etas * du / h
-
-
 def film_weight(F: Fields) -> np.ndarray:
     """Share of film (viscous) shear at each node: 0 at contact nodes, 1 elsewhere (active set), or
     a smoothstep from 0 at h_c to 1 at (1 + FRICTION_BLEND_WIDTH) h_c (Fischer-Burmeister)."""
@@ -131,26 +125,48 @@ def friction_forces(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, 
     set: w = 0 at contact nodes (h <= h_c), 1 elsewhere. Fischer-Burmeister: w = smoothstep from 0 at
     h_c to 1 at (1 + FRICTION_BLEND_WIDTH) h_c (film_weight), so that the forces are continuous where a node closes
     to a contact (the switch from viscous to boundary shear at one node changed Fs by 50 % for a
-    1e-8 load change, measured on a rough window)."""
-    area = grid.dx * face
-    w = film_weight(F)
-    wb = 1.0 - w
-    h = np.maximum(np.where(F.contact, CONTACT_FILM_M, F.h), CONTACT_FILM_M)
-    dpdx = np.gradient(p, grid.dx)
-    cm = area * np.sum(w * F.etas / h)
-    du_k = u2k - u1k
-    du = st.u2 - st.u1
-    tb_k = lb.mu_b * p * np.sign(du_k)
-    tb = lb.mu_b * p * np.sign(du)
-    fs = area * np.sum(wb * tb_k + w * couette(F, du_k, lb, form))
-    roll = 0.5 * h * dpdx
-    fr = area * np.sum(w * roll)
-    tcv = couette(F, du, lb, form)
-    tc = np.sum(w * tcv)
-    f1 = area * (tc - np.sum(w * roll) + np.sum(wb * tb))
-    f2 = area * (tc + np.sum(w * roll) + np.sum(wb * tb))
-    # power dissipated, summed node by node: tau at the surfaces times their velocities
-    tv1 = w * (tcv - roll)
-    tv2 = w * (tcv + roll)
-    power = area * np.sum(tv2 * st.u2 - tv1 * st.u1 + wb * tb * du)
-    return cm, fs, fr, f1, f2, power
+    1e-8 load change, measured on a rough window). The film shear is eta* du / h ("paper", Eq. 7-8)
+    or tau0 asinh(eta du / (tau0 h)) ("eyring"), h held at h_c or above; the rolling shear h/2 dp/dx."""
+    return _friction_sums(np.ascontiguousarray(p, dtype=float), F.h, F.contact, F.etas, F.eta, film_weight(F),
+                          grid.dx * face, 1.0 / grid.dx, st.u1, st.u2, u1k, u2k, lb.mu_b, lb.tau0, form == "eyring")
+
+
+@nb.njit(cache=True)
+def _friction_sums(p, h_film, contact, etas, eta, w, area, inv_dx, u1, u2, u1k, u2k, mu_b, tau0, eyring):
+    """friction_forces' sums in one pass (a step's ~25 numpy calls cost 0.3 ms; the reference numpy
+    form is tests/ehl_reference.friction_forces_reference). dp/dx as np.gradient: central inside,
+    one-sided at the ends."""
+    n = p.shape[0]
+    hc = CONTACT_FILM_M
+    du_k, du = u2k - u1k, u2 - u1
+    sk, sg = np.sign(du_k), np.sign(du)
+    cm = fs = roll_sum = tc = tb_sum = power = 0.0
+    for i in range(n):
+        hi = hc if contact[i] else h_film[i]
+        if hi < hc:
+            hi = hc
+        wi = w[i]
+        wbi = 1.0 - wi
+        if i == 0:
+            g = (p[1] - p[0]) * inv_dx
+        elif i == n - 1:
+            g = (p[n - 1] - p[n - 2]) * inv_dx
+        else:
+            g = (p[i + 1] - p[i - 1]) * (0.5 * inv_dx)
+        if eyring:
+            ck = tau0 * np.arcsinh(eta[i] * du_k / (tau0 * hi))
+            cv = tau0 * np.arcsinh(eta[i] * du / (tau0 * hi))
+        else:
+            ck = etas[i] * du_k / hi
+            cv = etas[i] * du / hi
+        tb = mu_b * p[i] * sg
+        roll = 0.5 * hi * g
+        cm += wi * etas[i] / hi
+        fs += wbi * mu_b * p[i] * sk + wi * ck
+        roll_sum += wi * roll
+        tc += wi * cv
+        tb_sum += wbi * tb
+        # power dissipated, node by node: tau at the surfaces times their velocities
+        power += wi * (cv + roll) * u2 - wi * (cv - roll) * u1 + wbi * tb * du
+    return (area * cm, area * fs, area * roll_sum, area * (tc - roll_sum + tb_sum), area * (tc + roll_sum + tb_sum),
+            area * power)
