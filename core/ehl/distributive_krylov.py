@@ -350,6 +350,21 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, u, row, row_u, out):
 
 
 @nb.njit(cache=True)
+def krylov_update(H, g, Z, done, m, x):
+    """x += Z[:done]^T y, y the least-squares solution of GMRES's triangular system H[:done, :done]
+    y = g[:done] (after the Givens rotations), by back substitution."""
+    y = np.zeros(done)
+    for i in range(done - 1, -1, -1):
+        s = g[i]
+        for l in range(i + 1, done):
+            s -= H[i, l] * y[l]
+        y[i] = s / H[i, i]
+    for i in range(done):
+        for l in range(m):
+            x[l] += y[i] * Z[i, l]
+
+
+@nb.njit(cache=True)
 def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
           pos, cl, cr, AB, kl, ipiv, u, row, row_u, V, Z, H):
     """Right-preconditioned restarted GMRES(maxit) from x = 0 (modified Gram-Schmidt, Givens rotations).
@@ -407,15 +422,7 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
             its += 1
             if abs(g[j + 1]) <= rtol * bnorm or hn == 0.0:
                 break
-        y = np.zeros(done)
-        for i in range(done - 1, -1, -1):
-            s = g[i]
-            for l in range(i + 1, done):
-                s -= H[i, l] * y[l]
-            y[i] = s / H[i, i]
-        for i in range(done):
-            for l in range(m):
-                x[l] += y[i] * Z[i, l]
+        krylov_update(H, g, Z, done, m, x)
         if done and abs(g[done]) <= rtol * bnorm:
             return its, True
         # restart from the true residual

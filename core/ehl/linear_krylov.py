@@ -12,7 +12,7 @@ import scipy.linalg as sla
 from scipy.linalg import lapack
 
 from . import kernels_dense as kd
-from .distributive_krylov import band_factor, band_solve, deflect
+from .distributive_krylov import band_factor, band_solve, deflect, krylov_update
 from .fields import CONTACT_FILM_M, bands
 from .gmres import FBSystem, fb_operator, gmres, inexact_rtol
 from .kernels import band_apply
@@ -132,15 +132,7 @@ def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, dxw_inv_load, dxw, res,
                 break
             for l in range(m):
                 V[k + 1, l] = w[l] / hn
-        y = np.zeros(k_used)
-        for i in range(k_used - 1, -1, -1):
-            s = gg[i]
-            for l in range(i + 1, k_used):
-                s -= H[i, l] * y[l]
-            y[i] = s / H[i, i]
-        for i in range(k_used):
-            for l in range(m):
-                x[l] += y[i] * Z[i, l]
+        krylov_update(H, gg, Z, k_used, m, x)
         _active_set_apply(x, ap, ah, kf, nfft, ps, hs, dxw, rs, w)
         for l in range(m):
             r[l] = b[l] - w[l]
