@@ -50,11 +50,11 @@ def _active_set_precondition(r, AB, q, ipiv, g, lg, out):
 
 
 @nb.njit(cache=True, nogil=True)
-def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, dxw_inv_load, dxw, res, rtol, maxit, restarts, V, Z, H):
+def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, load_scale, dxw, res, rtol, maxit, restarts, V, Z, H):
     """BandedKrylov.active_set's Newton step in one call: the band of the scaled Jacobian
     (kernels_dense.banded_jacobian) by band LU, and right-preconditioned restarted GMRES(maxit) as
     gmres.gmres (classical Gram-Schmidt twice, Givens rotations, the true residual checked at each
-    restart) with the deflection by FFT. dxw_inv_load: the load row's scale w / (dx p_s); V, Z, H:
+XX
     workspace of maxit + 1, maxit rows of at least n + 1 columns and (maxit + 1, maxit).
     Returns (d, row scales, GMRES iterations (matrix products), status: 0 converged, 1 singular band,
     2 GMRES short of rtol)."""
@@ -64,7 +64,7 @@ def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, dxw_inv_load, dxw, res,
     col = np.empty(n)
     rs = np.empty(m)
     kd.banded_jacobian(ap, ah, kern, q, ps, hs, ab, col, rs)
-    rs[n] = dxw_inv_load
+    rs[n] = load_scale
     x = np.zeros(m)
     AB = np.ascontiguousarray(ab.T)          # LAPACK band storage, transposed: band_factor's layout
     ipiv = np.empty(n, np.int64)
