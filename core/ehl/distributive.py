@@ -163,9 +163,10 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
     from .fischer_burmeister import GAP_SCALE, solution      # that module calls this one
     grid, lb, tu = S.grid, S.lb, S.tuning
     spec = grid.kf
-    work = getattr(S, "distributive_work", None)
-    if work is None or work[0].shape[1] != 2 * grid.n + 1 or work[3].shape[1] != 6 * tu.distributive_band + 4:
-        work = S.distributive_work = workspace(grid.n, GMRES_MAX, tu.distributive_band)
+    key = (grid.n, tu.distributive_band)
+    if getattr(S, "distributive_work", (None,))[0] != key:
+        S.distributive_work = (key, workspace(grid.n, GMRES_MAX, tu.distributive_band))
+    work = S.distributive_work[1]
     parabola = grid.x * grid.x / (2.0 * st.req)
     m_old = st.m_old if st.inv_dt else parabola
     ok, p, theta, h0, its, mx, eload, n_sys, n_gm, n_fail = fb_newton_krylov(

@@ -23,7 +23,7 @@ class Grid:
         self.e_prime = float(e_prime_pa)
         d = np.arange(self.n) * self.dx
         self.kern = influence(d, self.dx, e_prime_pa)          # K[|i - j|]
-        # circulant embedding of the Toeplitz K in a fast FFT length >= 2N - 1 (2N itself can be slow)
+        # circulant embedding of the Toeplitz K in an FFT length >= 2N - 1 (fft_length)
         self.nfft = fft_length(2 * self.n - 1)
         self.kf = kernel_spectrum(self.kern, self.nfft)          # real: K is symmetric
         self._dense = None
@@ -50,25 +50,18 @@ def fft_length(m: int) -> int:
     interleaved): N 1213 2430 35.5 us / 2560 25.0 us; N 2424 4860 55 / 5120 43; N 1595 3200 32 /
     4096 39; N 1796 3600 37 / 4096 39; N 3462 7200 45 / 8192 52 (the length taken first)."""
     best, cost = 0, math.inf
-    p2 = 1
-    for a in range(64):
-        p3 = p2
-        for b in range(64):
-            p5 = p3
-            for c in range(64):
-                if p5 >= m:
-                    if p5 <= 2 * m:
-                        est = p5 * (a + 2.0 * b + 2.5 * c)
-                        if est < cost:
-                            best, cost = p5, est
-                    break
-                p5 *= 5
-            if p3 >= m:
+    for a in range(int(math.log2(2 * m)) + 1):
+        for b in range(int(math.log(2 * m, 3)) + 1):
+            base = 2**a * 3**b
+            if base > 2 * m:
                 break
-            p3 *= 3
-        if p2 >= m:
-            break
-        p2 *= 2
+            c = 0
+            while base * 5**c < m:
+                c += 1
+            L = base * 5**c
+            est = L * (a + 2.0 * b + 2.5 * c)
+            if L <= 2 * m and est < cost:
+                best, cost = L, est
     return best
 
 
