@@ -144,7 +144,7 @@ XX
 class BandedKrylov:
     def __init__(self, S):
         self.S = S
-        self.work = None         # active_set_krylov's arrays, allocated once a grid
+        self.work = None         # ((nodes, GMRES size), active_set_krylov's arrays), allocated once a grid
 
     def reset(self):
         pass
@@ -156,10 +156,11 @@ class BandedKrylov:
         grid, n, dx = S.grid, S.grid.n, S.grid.dx
         t = S.tuning
         ap, ah = bands(p, F, st, dx, fixed)
-        if self.work is None or self.work[0].shape[1] != n + 1 or self.work[1].shape[0] != t.krylov_max:
-            self.work = (np.empty((t.krylov_max + 1, n + 1)), np.empty((t.krylov_max, n + 1)),
-                         np.zeros((t.krylov_max + 1, t.krylov_max)))
-        V, Z, H = self.work
+        key = (n, t.krylov_max)
+        if self.work is None or self.work[0] != key:
+            self.work = (key, (np.empty((t.krylov_max + 1, n + 1)), np.empty((t.krylov_max, n + 1)),
+                               np.zeros((t.krylov_max + 1, t.krylov_max))))
+        V, Z, H = self.work[1]
         d, rs, its, status = active_set_krylov(
             ap, ah, grid.kern, grid.kf, int(grid.nfft), int(t.krylov_band), S.p_scale, S.h_scale, st.w / (dx * S.p_scale),
             dx / st.w, np.ascontiguousarray(res, dtype=float), inexact_rtol(S, t.krylov_rtol_max), int(t.krylov_max),
