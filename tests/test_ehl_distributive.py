@@ -141,6 +141,36 @@ def test_fft_length_is_a_5_smooth_embedding_length():
     assert [fft_length(2 * n - 1) for n in (1213, 2424, 1595, 1796, 3462)] == [2560, 5120, 3200, 3600, 7200]
 
 
+@pytest.mark.parametrize("tau", [1.0, 0.1, 0.0])
+def test_band_lu_with_threshold_pivoting_solves_its_band(tau):
+    # a band with weak diagonals in places (where partial pivoting exchanges rows): every threshold
+    # solves A x = b to round-off; no exchange leaves U's upper bandwidth at ku (the solve's reach)
+    rng = np.random.default_rng(7)
+    m, kl = 300, 4
+    kv = 2 * kl
+    A = np.zeros((m, m))
+    for d in range(-kl, kl + 1):
+        A += np.diag(rng.standard_normal(m - abs(d)), d)
+    A += np.diag(np.where(rng.random(m) < 0.2, 0.05, 6.0))
+    AB = np.zeros((m, 3 * kl + 1))
+    for c in range(m):
+        for i in range(max(0, c - kl), min(m, c + kl + 1)):
+            AB[c, kv + i - c] = A[i, c]
+    ipiv = np.empty(m, np.int64)
+    reach = dk.band_factor(AB, m, kl, kl, ipiv, tau)
+    exchanged = int(np.sum(ipiv != np.arange(m)))
+    assert (reach == kl) == (exchanged == 0) and kl <= reach <= 2 * kl
+    if tau == 1.0:
+        assert exchanged > 0                  # the weak diagonals do make partial pivoting exchange rows
+    if tau == 0.0:
+        assert exchanged == 0                 # only a zero pivot would
+    b = rng.standard_normal(m)
+    x = b.copy()
+    dk.band_solve(AB, m, kl, kl, ipiv, x, reach)
+    ref = np.linalg.solve(A, b)
+    assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+
+
 def test_matrix_free_operator_is_the_dense_jacobian_product(newton_state):
     s = newton_state
     S, n, G = s["S"], s["n"], s["G"]
@@ -202,12 +232,13 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     M[me, :me] = P["row"][idx]
     AB = P["AB"].copy()
     ipiv = np.empty(me, np.int64)
-    assert dk.band_factor(AB, me, kl, kl, ipiv)
+    reach = dk.band_factor(AB, me, kl, kl, ipiv, dist.PIVOT_THRESHOLD)
+    assert kl <= reach <= 2 * kl
     u = P["c"].copy()
-    dk.band_solve(AB, me, kl, kl, ipiv, u)
+    dk.band_solve(AB, me, kl, kl, ipiv, u, reach)
     v = np.random.default_rng(4).standard_normal(me + 1)
     out = np.empty(me + 1)
-    dk.precondition(v, G, P["pos"], P["cl"], P["cr"], AB, kl, ipiv, u, P["row"], float(P["row"] @ u), out)
+    dk.precondition(v, G, P["pos"], P["cl"], P["cr"], AB, kl, ipiv, reach, u, P["row"], float(P["row"] @ u), out)
     ref = distribution_matrix(s, P["elig"]) @ np.linalg.solve(M, v)
     assert np.max(np.abs(out - ref)) <= 1e-8 * np.max(np.abs(ref))
     # GMRES preconditioned by it solves the scaled Newton system to its tolerance
@@ -217,7 +248,7 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     nfft = S.grid.nfft
     its, ok = dk.gmres(b, x, 1e-10, dist.GMRES_MAX, dist.GMRES_CYCLES, G, s["ap"], s["ah"], s["tsub"], s["tdiag"],
                          s["a1"], s["b1"], s["da"], s["db"], S.p_scale, S.h_scale, P["hc"], P["dxw"],
-                         dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["cl"], P["cr"], AB, kl, ipiv, u,
+                         dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["cl"], P["cr"], AB, kl, ipiv, reach, u,
                          P["row"], float(P["row"] @ u), *dk.workspace(S.grid.n, dist.GMRES_MAX, TUNING.distributive_band)[:3])
     assert ok and 0 < its
     assert np.linalg.norm(J @ x - b) <= 1.01e-10 * np.linalg.norm(b)

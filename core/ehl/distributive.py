@@ -22,8 +22,10 @@ Method (one numba call a time step, fb_newton_krylov):
   captures the elastic coupling (measured on rough Newton systems, N = 1024: 17-25 GMRES iterations
   to 1e-6 against 35-56 for the band of J itself). The gap-branch unknowns sit next to their node
   (expanded ordering), so their rows and columns are inside the band; the h0 column and the load row
-  are bordered exactly (a Schur complement of size one). Band LU with partial pivoting (dgbtf2's
-  algorithm, column-major band rows).
+  are bordered exactly (a Schur complement of size one). Band LU (dgbtf2's algorithm, column-major
+  band rows) with threshold pivoting: rows are exchanged only where the diagonal is below
+  PIVOT_THRESHOLD x the column's largest entry, which keeps U's bandwidth near ku (Duff, Erisman &
+  Reid, Direct Methods for Sparse Matrices, 1986, §5.4: thresholds 0.1-0.01 keep the LU stable).
 """
 from __future__ import annotations
 
@@ -40,6 +42,7 @@ from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_sys
 GMRES_MAX = 60       # Krylov vectors a cycle ...
 GMRES_CYCLES = 3     # ... and restarted cycles before a Newton step's linear solve counts as failed
 RTOL_MIN = 1e-7      # GMRES relative residual near convergence (its ceiling: tuning.distributive_rtol_max)
+PIVOT_THRESHOLD = 0.1  # band LU: rows exchanged only where the diagonal is below this x the column's largest (module doc)
 
 
 @nb.njit(cache=True, nogil=True)   # a whole time step: the ROS node's heartbeat thread runs meanwhile
@@ -102,16 +105,17 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         AB = AB_all[:me]
         preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, band_q, cl, cr, pos, Jt, W, AB)
         ipiv = ipiv_all[:me]
-        if not band_factor(AB, me, kl, kl, ipiv):
+        reach = band_factor(AB, me, kl, kl, ipiv, PIVOT_THRESHOLD)
+        if reach < 0:
             return False, p, theta, h0, it, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail + 1
         u, row = border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos)
-        band_solve(AB, me, kl, kl, ipiv, u)
+        band_solve(AB, me, kl, kl, ipiv, u, reach)
         row_u = np.dot(row, u)
         # inexact Newton: loose while the steps are large, tight near convergence
         rtol = min(rtol_max, max(RTOL_MIN, 1e-2 * last))
         d = np.empty(m)
         gits, conv = gmres(rhs * rs, d, rtol, GMRES_MAX, GMRES_CYCLES, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
-                           hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, u, row, row_u, V, Z, H)
+                           hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, V, Z, H)
         n_gm += gits
         n_sys += gits
         if not conv:

@@ -51,26 +51,34 @@ def film(p, h0, parabola, rough, kf, nfft, Kp, h):
 # banded LU with partial pivoting; row c of AB holds column c of the band: AB[c, kl + ku + i - c] = A[i, c]
 
 @nb.njit(cache=True)
-def band_factor(AB, m, kl, ku, ipiv):
-    """In place LU (partial pivoting, fill-in up to kl + ku above the diagonal). False if singular.
-    The inner loops run over contiguous row slices of AB: indexed as AB[c, o + r] they paid numba's
-    negative-index checks per entry and did not vectorise (2.2x slower, the same factors bit for bit)."""
+def band_factor(AB, m, kl, ku, ipiv, tau):
+    """In place LU with threshold partial pivoting: rows are exchanged only where the diagonal is
+    below tau x the column's largest entry below it (tau = 1: partial pivoting, dgbtf2). U's diagonal
+    is stored as its reciprocal. Returns U's upper bandwidth, ku while no row was exchanged (the solve
+    then skips the kl fill diagonals above U's band), up to kl + ku after an exchange; -1 if singular.
+    The inner loops run over contiguous
+    row slices of AB: indexed as AB[c, o + r] they paid numba's negative-index checks per entry and
+    did not vectorise (2.2x slower, the same factors bit for bit)."""
     kv = ku + kl
     ju = 0
+    reach = ku
     for j in range(m):
         km = min(kl, m - 1 - j)
         colj = AB[j]
         jp = 0
-        big = abs(colj[kv])
+        big = 0.0
         for r in range(1, km + 1):
             a = abs(colj[kv + r])
             if a > big:
                 big, jp = a, r
+        if abs(colj[kv]) >= tau * big:
+            jp = 0
         ipiv[j] = j + jp
         if colj[kv + jp] == 0.0:
-            return False
+            return -1
         ju = max(ju, min(j + ku + jp, m - 1))
         if jp != 0:
+            reach = max(reach, ku + jp)
             for c in range(j, ju + 1):
                 cc = AB[c]
                 o = kv + j - c
@@ -81,6 +89,7 @@ def band_factor(AB, m, kl, ku, ipiv):
         lj = colj[kv + 1:kv + 1 + km]
         for r in range(km):
             lj[r] /= piv
+        colj[kv] = 1.0 / piv          # no later column reads it; the solve multiplies
         for c in range(j + 1, ju + 1):
             o = kv + j - c
             cc = AB[c, o:o + km + 1]
@@ -88,12 +97,14 @@ def band_factor(AB, m, kl, ku, ipiv):
             if u != 0.0:
                 for r in range(km):
                     cc[r + 1] -= lj[r] * u
-    return True
+    return reach
 
 
 @nb.njit(cache=True)
-def band_solve(AB, m, kl, ku, ipiv, b):
-    """b := A^-1 b with band_factor's factors (contiguous slices, as band_factor)."""
+def band_solve(AB, m, kl, ku, ipiv, b, reach):
+    """b := A^-1 b with band_factor's factors (contiguous slices, as band_factor); reach: U's upper
+    bandwidth, as band_factor returned it. No division and no test on the back substitution's chain
+    of dependent entries (a division there and a zero test a column made the solve 1.4x slower)."""
     kv = ku + kl
     for j in range(m):
         km = min(kl, m - 1 - j)
@@ -103,15 +114,14 @@ def band_solve(AB, m, kl, ku, ipiv, b):
             b[l] = b[j]
             b[j] = t
         bj = b[j]
-        if bj != 0.0:
-            lj = AB[j, kv + 1:kv + 1 + km]
-            seg = b[j + 1:j + 1 + km]
-            for r in range(km):
-                seg[r] -= lj[r] * bj
+        lj = AB[j, kv + 1:kv + 1 + km]
+        seg = b[j + 1:j + 1 + km]
+        for r in range(km):
+            seg[r] -= lj[r] * bj
     for j in range(m - 1, -1, -1):
-        b[j] /= AB[j, kv]
-        bj = b[j]
-        i0 = max(0, j - kv)
+        bj = b[j] * AB[j, kv]
+        b[j] = bj
+        i0 = max(0, j - reach)
         cnt = j - i0
         uj = AB[j, kv - cnt:kv]
         seg = b[i0:j]
@@ -319,7 +329,7 @@ def border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos):
 
 
 @nb.njit(cache=True)
-def precondition(v, G, pos, cl, cr, AB, kl, ipiv, u, row, row_u, out):
+def precondition(v, G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, out):
     """out = D M^-1 v, M = [B c; r^T 0] the bordered band (u = B^-1 c, row_u = r . u): the Schur
     complement of the corner gives z = (r . B^-1 f - g) / (r . u), then x = B^-1 f - z u."""
     n = pos.shape[0]
@@ -330,7 +340,7 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, u, row, row_u, out):
         work[pos[i]] = v[i]
     for r in range(k):
         work[pos[G[r]] + 1] = v[n + r]
-    band_solve(AB, me, kl, kl, ipiv, work)
+    band_solve(AB, me, kl, kl, ipiv, work, reach)
     s = 0.0
     for i in range(me):
         s += row[i] * work[i]
@@ -366,7 +376,7 @@ def krylov_update(H, g, Z, done, m, x):
 
 @nb.njit(cache=True)
 def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
-          pos, cl, cr, AB, kl, ipiv, u, row, row_u, V, Z, H):
+          pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, V, Z, H):
     """Right-preconditioned restarted GMRES(maxit) from x = 0 (modified Gram-Schmidt, Givens rotations).
     V (maxit + 1 rows), Z (maxit rows) of at least len(b) columns and H (maxit + 1, maxit): workspace
     (workspace(); allocated once: fresh arrays of this size cost ~70 us of page faults a call).
@@ -391,7 +401,7 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
         H[:, :] = 0.0
         done = 0
         for j in range(maxit):
-            precondition(V[j], G, pos, cl, cr, AB, kl, ipiv, u, row, row_u, Z[j])
+            precondition(V[j], G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, Z[j])
             jacobian_apply(Z[j], G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w)
             for i in range(j + 1):
                 h = 0.0

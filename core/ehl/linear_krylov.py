@@ -17,6 +17,8 @@ from .fields import CONTACT_FILM_M, bands
 from .gmres import FBSystem, fb_operator, gmres, inexact_rtol
 from .kernels import band_apply
 
+ACTIVE_SET_PIVOT = 1.0   # the Reynolds band's LU: partial pivoting (band_factor's threshold)
+
 
 @nb.njit(cache=True)
 def _active_set_apply(v, ap, ah, kf, nfft, ps, hs, dxw, rs, y):
@@ -38,11 +40,11 @@ def _active_set_apply(v, ap, ah, kf, nfft, ps, hs, dxw, rs, y):
 
 
 @nb.njit(cache=True)
-def _active_set_precondition(r, AB, q, ipiv, g, lg, out):
+def _active_set_precondition(r, AB, q, ipiv, reach, g, lg, out):
     """out = M^-1 r: the band of the Reynolds block, the h0 column and load row by a Schur complement."""
     n = g.shape[0]
     y = r[:n].copy()
-    band_solve(AB, n, q, q, ipiv, y)
+    band_solve(AB, n, q, q, ipiv, y, reach)
     z = (y.sum() - r[n]) / lg
     for i in range(n):
         out[i] = y[i] - g[i] * z
@@ -54,7 +56,7 @@ def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, load_scale, dxw, res, r
     """BandedKrylov.active_set's Newton step in one call: the band of the scaled Jacobian
     (kernels_dense.banded_jacobian) by band LU, and right-preconditioned restarted GMRES(maxit) as
     gmres.gmres (classical Gram-Schmidt twice, Givens rotations, the true residual checked at each
-XX
+    restart). V, Z, H: GMRES's
     workspace of maxit + 1, maxit rows of at least n + 1 columns and (maxit + 1, maxit).
     Returns (d, row scales, GMRES iterations (matrix products), status: 0 converged, 1 singular band,
     2 GMRES short of rtol)."""
@@ -68,10 +70,11 @@ XX
     x = np.zeros(m)
     AB = np.ascontiguousarray(ab.T)          # LAPACK band storage, transposed: band_factor's layout
     ipiv = np.empty(n, np.int64)
-    if not band_factor(AB, n, q, q, ipiv):
+    reach = band_factor(AB, n, q, q, ipiv, ACTIVE_SET_PIVOT)
+    if reach < 0:
         return x, rs, 0, 1
     g = col.copy()
-    band_solve(AB, n, q, q, ipiv, g)
+    band_solve(AB, n, q, q, ipiv, g, reach)
     lg = g.sum()
     if lg == 0.0 or not np.isfinite(lg):
         return x, rs, 0, 1
@@ -95,7 +98,7 @@ XX
             V[0, l] = r[l] / beta
         k_used = 0
         for k in range(maxit):
-            _active_set_precondition(V[k], AB, q, ipiv, g, lg, Z[k])
+            _active_set_precondition(V[k], AB, q, ipiv, reach, g, lg, Z[k])
             _active_set_apply(Z[k], ap, ah, kf, nfft, ps, hs, dxw, rs, w)
             for i in range(k + 1):
                 h[i] = 0.0
