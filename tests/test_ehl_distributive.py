@@ -293,6 +293,55 @@ def test_a_step_that_does_not_converge_raises_where(newton_state):
     assert "time step 6" in str(e.value)
 
 
+@pytest.fixture(scope="module")
+def distributive_window():
+    return rough_window("distributive")
+
+
+@pytest.mark.parametrize("failing", [0, 1, 2])
+def test_a_step_the_default_newton_control_cannot_solve_gets_the_fallback_globalisations(
+        monkeypatch, distributive_window, failing):
+    # the default globalisation (and the first `failing` fallbacks) made to fail at one time step from
+    # both starts: the fallbacks are tried in order from the plain start and the first that converges
+    # solves the step, without a split and noted, at the root the default finds (the same equations);
+    # with every fallback failing the step is split as before
+    ref = distributive_window
+    real = dist.newton_step
+    tried = []
+
+    def newton_step(S, p, h0, theta, st, where, max_iter, globalisation=None):
+        mine = where.startswith("time step 6 ") and "substep" not in where and "after split" not in where
+        if mine and (globalisation is None or dist.FALLBACK_GLOBALISATIONS.index(globalisation) < failing):
+            tried.append((globalisation, False))
+            raise ConvergenceError(where, 1.0, "made to fail")
+        try:
+            out = real(S, p, h0, theta, st, where, max_iter, globalisation=globalisation)
+        except ConvergenceError:
+            if mine:
+                tried.append((globalisation, False))
+            raise
+        if mine:
+            tried.append((globalisation, True))
+        return out
+
+    monkeypatch.setattr(dist, "newton_step", newton_step)
+    new = rough_window("distributive")
+    fallbacks = list(dist.FALLBACK_GLOBALISATIONS)
+    assert [g for g, _ in tried[:2]] == [None, None]          # the predicted start, then the plain one
+    assert [g for g, _ in tried[2:]] == [g for g in fallbacks for _ in range(2)][:len(tried) - 2]   # both starts each
+    solved = [g for g, ok in tried if ok]
+    on = ref.in_contact
+    dp = np.abs(new.states.p_pa[on].astype(float) - ref.states.p_pa[on].astype(float)).max() / np.max(ref.p_max_pa)
+    if failing < len(fallbacks):
+        assert solved and fallbacks.index(solved[0]) >= failing and tried[-1] == (solved[0], True), (tried, new.notes)
+        assert not np.any(new.step_splits)
+        assert any(s.startswith("1 time steps solved only with the distributive kernel's fallback") for s in new.notes)
+        assert dp <= 1e-5
+    else:
+        assert not solved and len(tried) == 2 + 2 * len(fallbacks)
+        assert new.step_splits[6] > 0 and not any("fallback globalisations" in s for s in new.notes)
+
+
 def _march(changes, tuning, travel=2.0):
     """Feed fischer_burmeister.extrapolate a sequence of solved states q_k = carried q_k-1 + changes[k]
     (p, theta, h0 alike) and return each step's prediction with the state it predicted."""

@@ -161,9 +161,20 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
 # ---------------------------------------------------------------------------------------------
 # the step solver's call (fischer_burmeister.fb_newton with ehl.linear_solver "distributive")
 
-def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
+# Globalisations tried, in order, from the plain start of a step that did not converge from either start
+# (fischer_burmeister.fb_cold): (GMRES ceiling, first monotone iteration, backtracking trials). Where
+# semismooth Newton oscillates (a node pair closing a pressure pocket, a root at the edge of the
+# contact film's openness band), exact steps with nonmonotone acceptance, or monotone acceptance with
+# deeper backtracking, reach the root that the default does not; without them such a step is split
+# and keeps its substeps' backward-Euler solution, which moved the rough Fbx rms of a coupled point by
+# 14 % (2500 Hz, Rq 0.66 um: one such step, docs/performance.md).
+FALLBACK_GLOBALISATIONS = ((1e-8, 1 << 30, 8), (1e-4, 0, 16))
+
+
+def newton_step(S, p, h0, theta, st, where: str, max_iter: int, globalisation=None):
     """fb_newton's iteration from (p, h0, theta) by fb_newton_krylov -> (p, h0, fields, iterations,
-    last step, load error); ConvergenceError naming the step if it does not converge."""
+    last step, load error); ConvergenceError naming the step if it does not converge. globalisation:
+    (GMRES ceiling, first monotone iteration, backtracking trials) instead of the tuning's."""
     from .fischer_burmeister import GAP_SCALE, solution      # that module calls this one
     grid, lb, tu = S.grid, S.lb, S.tuning
     spec = grid.kf
@@ -173,13 +184,15 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int):
     work = S.distributive_work[1]
     parabola = grid.x * grid.x / (2.0 * st.req)
     m_old = st.m_old if st.inv_dt else parabola
+    rtol_max, monotone_from, line_search = globalisation or (tu.distributive_rtol_max, tu.distributive_monotone_from,
+                                                             tu.fb_line_search)
     ok, p, theta, h0, its, mx, eload, n_sys, n_gm, n_fail = fb_newton_krylov(
         np.ascontiguousarray(p, dtype=float), float(h0), np.ascontiguousarray(theta, dtype=float), grid.kern, spec,
         int(grid.nfft), parabola, np.ascontiguousarray(st.rough, dtype=float), m_old, float(st.inv_dt), st.ur, st.us,
         grid.dx, st.w, S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, OPEN_WIDTH, tu.max_step,
-        tu.tol_dp, tu.tol_load, tu.fb_line_search, tu.fb_nonmonotone, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0,
+        tu.tol_dp, tu.tol_load, int(line_search), tu.fb_nonmonotone, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0,
         lb.tau0, tu.fb_project_contact_fill, tu.fb_project_fill_bound, tu.distributive_band,
-        tu.distributive_monotone_from, tu.distributive_rtol_max, tu.distributive_error_estimate, work)
+        int(monotone_from), float(rtol_max), tu.distributive_error_estimate, work)
     S.n_iter += its
     S.n_factor += its
     S.n_gmres += n_gm

@@ -271,7 +271,6 @@ class _Engagement:
                 if progress is not None:
                     progress(k + 1, nt)
                 continue
-            rough = self.rough_at(self.X1[k], self.X2[k])
             if p is None:
                 # start: steady smooth solution, then the roughness faded in over tuning.rough_ramp pseudo-steps
                 p0, h00, _ = initial_guess(grid, W[k], REQ[k], 0.5 * (U1[k] + U2[k]), self.lub)
@@ -280,7 +279,7 @@ class _Engagement:
                 p, h0, F, its, res, eload = solver.solve(p0, h00, st, where + " (steady start)", tu.max_newton_start,
                                                          tu.max_newton_start - 40)
                 if self.profiles is not None:
-                    p, h0, F = self.ramp_roughness(solver, p, h0, F, k, rough)
+                    p, h0, F = self.ramp_roughness(solver, p, h0, F, k, self.rough_at(self.X1[k], self.X2[k]))
             else:
                 guess = None
                 # a step whose load moved more than tuning.warm_load_change starts as usual (a failed
@@ -349,6 +348,9 @@ class _Engagement:
         if solver.n_gmres_short:
             notes.append(f"{solver.n_gmres_short} Newton steps taken with GMRES short of its tolerance (distributive; "
                          "a step converges only after a step whose GMRES converged)")
+        if solver.n_globalisation_fallback:
+            notes.append(f"{solver.n_globalisation_fallback} time steps solved only with the distributive kernel's "
+                         f"fallback globalisations (exact steps with nonmonotone acceptance, or deeper backtracking)")
         if solver.n_warm_fail or solver.n_predict_retry:
             notes.append(f"first guesses that failed (the step solved from the next start): {solver.n_warm_fail} "
                          f"warm-start, {solver.n_predict_retry} transported")

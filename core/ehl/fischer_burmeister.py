@@ -128,7 +128,9 @@ def warm_budget(S) -> int:
 
 
 def fb_cold(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool, travel_nodes: float):
-    """solve_fb from the transported, gap-closed previous state, or from that state itself."""
+    """solve_fb from the transported, gap-closed previous state, or from that state itself; with the
+    distributive kernel, then from both with its fallback globalisations."""
+    starts = []
     if S.tuning.fb_predict:
         # the predicted start: the previous state carried with the surfaces' travel (roughness
         # features and their pressure move with them), its gaps closed; if Newton fails from it,
@@ -139,11 +141,27 @@ def fb_cold(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool, 
         h0p = h0
         if S.tuning.fb_extrapolate or (S.tuning.fb_extrapolate is None and S.linear_solver == "distributive"):
             pt, tt, h0p = extrapolate(S, p, theta, h0, pt, tt, travel_nodes)
+        starts.append((close_gaps(S, pt, h0p, st), h0p, tt))
         try:
-            return fb_newton(S, close_gaps(S, pt, h0p, st), h0p, tt, st, where, max_iter, krylov)
+            return fb_newton(S, *starts[0], st, where, max_iter, krylov)
         except ConvergenceError:
             S.n_predict_retry += 1
-    return fb_newton(S, p, h0, theta, st, where, max_iter, krylov)
+    starts.append((p, h0, theta))
+    try:
+        return fb_newton(S, p, h0, theta, st, where, max_iter, krylov)
+    except ConvergenceError:
+        if not (S.linear_solver == "distributive" and not krylov and st.inv_dt):
+            raise
+    # the distributive kernel's other globalisations from both starts, before the step is split
+    for g in distributive.FALLBACK_GLOBALISATIONS:
+        for start in starts:
+            try:
+                out = distributive.newton_step(S, *start, st, where, max_iter, globalisation=g)
+                S.n_globalisation_fallback += 1
+                return out
+            except ConvergenceError as exc:
+                err = exc
+    raise err
 
 
 def extrapolate(S, p, theta, h0, pt, tt, travel_nodes):
