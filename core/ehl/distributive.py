@@ -161,13 +161,14 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
 # ---------------------------------------------------------------------------------------------
 # the step solver's call (fischer_burmeister.fb_newton with ehl.linear_solver "distributive")
 
-# Globalisations tried, in order, from the plain start of a step that did not converge from either start
-# (fischer_burmeister.fb_cold): (GMRES ceiling, first monotone iteration, backtracking trials). Where
-# semismooth Newton oscillates (a node pair closing a pressure pocket, a root at the edge of the
-# contact film's openness band), exact steps with nonmonotone acceptance, or monotone acceptance with
-# deeper backtracking, reach the root that the default does not; without them such a step is split
-# and keeps its substeps' backward-Euler solution, which moved the rough Fbx rms of a coupled point by
-# 14 % (2500 Hz, Rq 0.66 um: one such step, docs/performance.md).
+# Globalisations tried, in order, from both starts of a step that did not converge from either
+# (fischer_burmeister.fb_cold): (GMRES ceiling, first monotone iteration (1 << 30: never), backtracking
+# trials). Where semismooth Newton oscillates (a node pair closing a pressure pocket, a root at the edge
+# of the contact film's openness band), exact steps with nonmonotone acceptance, or monotone acceptance
+# with deeper backtracking, reach the root that the default does not. Without them such a step is
+# split, and where its unsplit equations do not converge from the substeps' end either it keeps their
+# backward-Euler solution, another discrete equation (a 2500 Hz, Rq 0.66 um coupled point: one such
+# step a feedback; docs/performance.md).
 FALLBACK_GLOBALISATIONS = ((1e-8, 1 << 30, 8), (1e-4, 0, 16))
 
 

@@ -48,7 +48,7 @@ def film(p, h0, parabola, rough, kf, nfft, Kp, h):
 
 
 # ---------------------------------------------------------------------------------------------
-# banded LU with partial pivoting; row c of AB holds column c of the band: AB[c, kl + ku + i - c] = A[i, c]
+# banded LU with threshold pivoting; row c of AB holds column c of the band: AB[c, kl + ku + i - c] = A[i, c]
 
 @nb.njit(cache=True)
 def band_factor(AB, m, kl, ku, ipiv, tau):
@@ -56,9 +56,8 @@ def band_factor(AB, m, kl, ku, ipiv, tau):
     below tau x the column's largest entry below it (tau = 1: partial pivoting, dgbtf2). U's diagonal
     is stored as its reciprocal. Returns U's upper bandwidth, ku while no row was exchanged (the solve
     then skips the kl fill diagonals above U's band), up to kl + ku after an exchange; -1 if singular.
-    The inner loops run over contiguous
-    row slices of AB: indexed as AB[c, o + r] they paid numba's negative-index checks per entry and
-    did not vectorise (2.2x slower, the same factors bit for bit)."""
+    The inner loops run over contiguous row slices of AB: indexed as AB[c, o + r] they paid numba's
+    negative-index checks per entry and did not vectorise (2.2x slower, the same factors bit for bit)."""
     kv = ku + kl
     ju = 0
     reach = ku
