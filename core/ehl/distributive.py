@@ -71,6 +71,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     cap = max_step * max(1.0, p.max() / ps)
     Kp, h = np.empty(n), np.empty(n)
     film(p, h0, parabola, rough, kf, nfft, Kp, h)
+    Kstep, Kt = np.empty(n), np.empty(n)
     (rho, drho, eta, dln, etas, f, fh, fp, contact, mm, op, dop, resid, da, db, gap) = fb_fields(
         p, h, theta, m_old, inv_dt, ur, us, dx, w, ps, h_c, gap_scale, open_width, eta0, ln_term, z, p0, rho0, tau0)
     n_sys, n_gm, n_fail = 1, 0, 0
@@ -124,6 +125,8 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         dh0 = d[m - 1] * hs
         # step control (as fb_newton_dense): the cap, then backtracking on the row-scaled merit
         mx = max(np.abs(dp).max() / ps, np.abs(dth).max())
+        # K is linear: a trial's deflection is K p + lam K dp, one FFT a Newton step instead of one a trial
+        deflect(dp, kf, nfft, Kstep)
         lam = 1.0 if mx < cap else cap / mx
         gap0 = gap.copy()
         merits[it] = np.sqrt(np.sum((resid * rsm) ** 2))
@@ -137,7 +140,9 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
                 tt[i] = theta[i] + lam * dth[i]
             ht = h0 + lam * dh0
             project_trial(tt, theta, dth, gap0, it, project_contact_fill, project_fill_bound)
-            film(pt, ht, parabola, rough, kf, nfft, Kp, h)
+            for i in range(n):
+                Kt[i] = Kp[i] + lam * Kstep[i]
+                h[i] = ht + parabola[i] + Kt[i] - rough[i]
             (rho, drho, eta, dln, etas, f, fh, fp, contact, mm, op, dop, resid, da, db, gap) = fb_fields(
                 pt, h, tt, m_old, inv_dt, ur, us, dx, w, ps, h_c, gap_scale, open_width, eta0, ln_term, z, p0,
                 rho0, tau0)
@@ -145,6 +150,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
             if np.sqrt(np.sum((resid * rsm) ** 2)) <= (1.0 - 1e-4 * lam) * mref or mx * lam < tol_dp:
                 break
         p, theta, h0 = pt.copy(), tt.copy(), ht
+        Kp[:] = Kt
         prev, last = last, mx
         prev_full, full = full, lam == 1.0
         eload = abs(resid[2 * n])
