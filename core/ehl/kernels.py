@@ -67,7 +67,7 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
         den = 5.9e8 + pp
         rho[i] = rho0 * (5.9e8 + 1.34 * pp) / den
         q = 1.0 + pp / p0
-        qz = np.exp(z * np.log(q))         # q ** z: pow() cost 11 % of this loop more, the same to 1e-14
+        qz = np.exp(z * np.log(q))         # = q ** z; pow() made this loop 11 % slower (the same to 1e-14)
         eta[i] = eta0 * np.exp(ln_term * (qz - 1.0))
         if pi < 0.0:
             drho[i] = 0.0
