@@ -1,15 +1,16 @@
 """Two roots of one rough time step: how far a rough engagement's result depends on which one Newton
 reaches (docs/ehl.md, "Non-unique roots at asperity pockets").
 
-    python -m bench rough_roots            # 2500 Hz, Rq 0.66 um, the paper's resolution (about 3 min)
+    python -m bench rough_roots            # 2500 Hz, Rq 0.66 um, the paper's resolution (about 2 min)
     TRIBODYN_BENCH_FREQUENCY=1700 python -m bench rough_roots
+    TRIBODYN_BENCH_SET=ehl.max_dx_m=5e-7 python -m bench rough_roots    # a finer grid
 
 The point's first Eq. 12 feedback as a sweep solves it: the uncoupled dynamics from the uncoupled
 continuation up from 500 Hz, then one rough engagement on its kinematics, solved twice with the Newton
 tolerance 0.99e-7 and 1.01e-7 p_H (the roots move by about 1e-8 p_H), then the dynamics with each
 engagement's lubrication. Prints the steps whose states differ by more than 1e-5 of the peak
 pressure, their friction, and DTE, Fby, Fbx rms and cm max from each. Writes
-docs/results/rough_roots_<f>hz.png (Fs along the engagement and the difference between the two, and
+docs/results/rough_roots_<f>hz[_dx<um>].png (Fs along the engagement and the difference between the two, and
 the pressure at the step that differs most).
 """
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tribodyn.core.config import Roughness, load_config
+from tribodyn.core.config import Roughness, load_config, parse_override
 from tribodyn.core.coupling import dynamics_step
 from tribodyn.core.ehl import EHLTuning, solve_engagement
 from tribodyn.core.sweep import restart_state, run_sweep, uncoupled_point
@@ -34,7 +35,8 @@ def main(argv=None):
     one_blas_thread()
     f_hz = float(os.environ.get("TRIBODYN_BENCH_FREQUENCY", "2500"))
     rq_um = float(os.environ.get("TRIBODYN_BENCH_RQ", "0.66"))
-    cfg = load_config(None, {"operating.mesh_frequency_hz": f_hz}).replace(roughness=Roughness.from_rq(rq_um * 1e-6))
+    extra = dict(parse_override(kv) for kv in os.environ.get("TRIBODYN_BENCH_SET", "").split(",") if kv)
+    cfg = load_config(None, {"operating.mesh_frequency_hz": f_hz, **extra}).replace(roughness=Roughness.from_rq(rq_um * 1e-6))
     freqs = [float(f) for f in np.arange(500.0, f_hz, 100.0)] + [f_hz]
     seed = restart_state(run_sweep(cfg, freqs, uncoupled_point).results[-1])
     dyn, kin = dynamics_step(cfg, None, initial_state=seed)
@@ -91,7 +93,8 @@ def main(argv=None):
     ax[1].legend()
     fig.tight_layout()
     OUT.mkdir(parents=True, exist_ok=True)
-    path = OUT / f"rough_roots_{f_hz:.0f}hz.png"
+    tag = "".join(f"_dx{v * 1e6:g}" if k == "ehl.max_dx_m" else f"_{k.split('.')[-1]}{v}" for k, v in extra.items())
+    path = OUT / f"rough_roots_{f_hz:.0f}hz{tag}.png"
     fig.savefig(path, dpi=110)
     print(f"wrote {path}")
 
