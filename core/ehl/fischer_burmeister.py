@@ -150,7 +150,7 @@ def fb_cold(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool, 
     try:
         return fb_newton(S, p, h0, theta, st, where, max_iter, krylov)
     except ConvergenceError:
-        if not (S.linear_solver == "distributive" and not krylov and st.inv_dt):
+        if not by_distributive_kernel(S, st, krylov):
             raise
     # the distributive kernel's other globalisations from both starts, before the step is split
     for g in distributive.FALLBACK_GLOBALISATIONS:
@@ -194,13 +194,19 @@ def extrapolate(S, p, theta, h0, pt, tt, travel_nodes):
     return pe, te, h0 + alpha[2] * step[2]
 
 
+def by_distributive_kernel(S, st: Step, krylov: bool) -> bool:
+    """Whether fb_newton solves this step by the distributive kernel: its time steps, not the steady
+    start (inv_dt 0), and not when the other (Krylov) path was asked for."""
+    return S.linear_solver == "distributive" and not krylov and bool(st.inv_dt)
+
+
 def fb_newton(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool):
     """The Newton iteration of solve_fb from (p, h0, theta)."""
     n = S.grid.n
     ps = S.p_scale
     # the steady start (inv_dt 0) by the direct solver: at N 2048 its system is beyond the distributive
     # band (GMRES(60 x 3) failed in every Newton iteration, 400 iterations without convergence)
-    if S.linear_solver == "distributive" and not krylov and st.inv_dt:
+    if by_distributive_kernel(S, st, krylov):
         return distributive.newton_step(S, p, h0, theta, st, where, max_iter)
     if S.tuning.fb_newton_kernel and not krylov and not S.lu_reuse and n <= DENSE_DEFLECTION_MAX_N:
         return fb_newton_kernel(S, p, h0, theta, st, where, max_iter)

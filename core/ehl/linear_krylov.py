@@ -56,7 +56,7 @@ def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, load_scale, dxw, res, r
     """BandedKrylov.active_set's Newton step in one call: the band of the scaled Jacobian
     (kernels_dense.banded_jacobian) by band LU, and right-preconditioned restarted GMRES(maxit) as
     gmres.gmres (classical Gram-Schmidt twice, Givens rotations, the true residual checked at each
-    restart). V, Z, H: GMRES's
+    restart) with the deflection by FFT. load_scale: the load row's scale w / (dx p_s); V, Z, H:
     workspace of maxit + 1, maxit rows of at least n + 1 columns and (maxit + 1, maxit).
     Returns (d, row scales, GMRES iterations (matrix products), status: 0 converged, 1 singular band,
     2 GMRES short of rtol)."""
