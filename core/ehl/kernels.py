@@ -46,7 +46,7 @@ def band_apply(a, x):
 def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale, open_width,
               eta0, ln_term, z, p0, rho0, tau0):
     """Fields, residual rows and Fischer-Burmeister partials of the mass-conserving system at
-    (p, h, theta) in one pass: the same formulas as fields.fields (theta given), fields.residual and
+    (p, h, theta) in one kernel: the same formulas as fields.fields (theta given), fields.residual and
     fields.fischer_burmeister, which stay the reference (a test compares them). One pass instead of
     ~60 numpy calls: a small grid's Newton iteration was dominated by their call overhead.
     Returns (rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, open, dopen, resid, da, db, gap);
@@ -60,44 +60,52 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
     resid = np.empty(2 * n + 1)
     hc3 = h_c ** 3
     deg = 1.0 - np.sqrt(0.5)
+    # reciprocals once: the loop below was bound by its divisions as much as by exp and log
+    inv_p0 = 1.0 / p0
+    shear = abs(us) / tau0
+    inv_open = 1.0 / (open_width * h_c)
+    inv_gap = 1.0 / (gap_scale * h_c)
+    inv_ps = 1.0 / p_scale
+    # the viscosity's exp and log in a loop of their own, so that the rest compiles to vector code
+    for i in range(n):
+        pi = p[i]
+        pp = pi if pi > 0.0 else 0.0
+        q = 1.0 + pp * inv_p0
+        qz = np.exp(z * np.log(q))         # = q ** z; pow() made this loop 11 % slower (the same to 1e-14)
+        eta[i] = eta0 * np.exp(ln_term * (qz - 1.0))
+        dln[i] = ln_term * z * qz / q * inv_p0 if pi >= 0.0 else 0.0
     psum = 0.0
     for i in range(n):
         pi = p[i]
         pp = pi if pi > 0.0 else 0.0
         den = 5.9e8 + pp
         rho[i] = rho0 * (5.9e8 + 1.34 * pp) / den
-        q = 1.0 + pp / p0
-        qz = np.exp(z * np.log(q))         # = q ** z; pow() made this loop 11 % slower (the same to 1e-14)
-        eta[i] = eta0 * np.exp(ln_term * (qz - 1.0))
-        if pi < 0.0:
-            drho[i] = 0.0
-            dln[i] = 0.0
-        else:
-            drho[i] = rho0 * 0.34 * 5.9e8 / (den * den)
-            dln[i] = ln_term * z * qz / q / p0
+        drho[i] = rho0 * 0.34 * 5.9e8 / (den * den) if pi >= 0.0 else 0.0
         hi = h[i]
         contact[i] = hi <= h_c
         hp = hi if hi > h_c else h_c
-        s = eta[i] * abs(us) / (tau0 * hp)
+        s = eta[i] * shear / hp
         s2 = s * s
-        etas[i] = eta[i] / np.sqrt(1.0 + s2)
+        g = 1.0 + s2
+        etas[i] = eta[i] / np.sqrt(g)
         h3 = hp ** 3 - hc3
         c0 = rho[i] / (12.0 * etas[i])
         f[i] = c0 * h3
-        fh[i] = 0.0 if contact[i] else c0 * (3.0 * hp * hp - h3 * s2 / ((1.0 + s2) * hp))
-        fp[i] = f[i] * (drho[i] / rho[i] - dln[i] / (1.0 + s2))
+        fh[i] = 0.0 if hi <= h_c else c0 * (3.0 * hp * hp - h3 * s2 / (g * hp))
+        fp[i] = f[i] * (drho[i] / rho[i] - dln[i] / g)
         m[i] = rho[i] * theta[i] * hp
-        t = (hi - h_c) / (open_width * h_c)
+        t = (hi - h_c) * inv_open
         t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
         op[i] = t * t * (3.0 - 2.0 * t)
-        dop[i] = 6.0 * t * (1.0 - t) / (open_width * h_c)
+        dop[i] = 6.0 * t * (1.0 - t) * inv_open
         # complementarity row: the gap branch near contact, the pressure branch elsewhere
-        a_p = pi / p_scale
-        a_g = (hi - h_c) / (gap_scale * h_c)
-        gap[i] = a_g < a_p
-        a = a_g if gap[i] else a_p
+        a_p = pi * inv_ps
+        a_g = (hi - h_c) * inv_gap
+        on_gap = a_g < a_p
+        gap[i] = on_gap
+        a = a_g if on_gap else a_p
         b = 1.0 - theta[i]
-        r = np.hypot(a, b)
+        r = np.sqrt(a * a + b * b)         # |a|, |b| are O(1-100): no overflow for hypot to guard
         if r == 0.0:
             da[i] = deg
             db[i] = deg
