@@ -280,9 +280,15 @@ def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc,
     for j in range(n):
         cj = pos[j]
         a, b = cl[j], cr[j]
+        col = AB[cj]
+        base = kv - cj
         for i in range(max(0, j - Q), min(n, j + Q + 1)):
+            # unsigned indices: numba's wraparound test on these data-dependent signed indices made
+            # this loop 1.6x slower (the same entries bit for bit)
             d = W + j - i
-            AB[cj, kv + pos[i] - cj] = (Jt[i, d] - a * Jt[i, d - 1] - b * Jt[i, d + 1]) * rs[i]
+            row = Jt[i]
+            col[nb.uint64(base + pos[i])] = (row[nb.uint64(d)] - a * row[nb.uint64(d - 1)]
+                                             - b * row[nb.uint64(d + 1)]) * rs[nb.uint64(i)]
     for r in range(G.shape[0]):
         # the phi row of gap node i: (da / hc) p_s K[i, .] b1 (D e_j)
         i = G[r]
@@ -335,10 +341,11 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, out):
     k = G.shape[0]
     me = n + k
     work = np.empty(me)
+    # unsigned indices for the scatter and gather through pos (as in preconditioner_band)
     for i in range(n):
-        work[pos[i]] = v[i]
+        work[nb.uint64(pos[i])] = v[i]
     for r in range(k):
-        work[pos[G[r]] + 1] = v[n + r]
+        work[nb.uint64(pos[G[r]] + 1)] = v[n + r]
     band_solve(AB, me, kl, kl, ipiv, work, reach)
     s = 0.0
     for i in range(me):
@@ -346,15 +353,13 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, out):
     z = (s - v[me]) / row_u
     for i in range(me):
         work[i] -= z * u[i]
-    for i in range(n):
-        s_i = work[pos[i]]
-        if cl[i] != 0.0:
-            s_i -= cl[i] * work[pos[i - 1]]
-        if cr[i] != 0.0:
-            s_i -= cr[i] * work[pos[i + 1]]
-        out[i] = s_i
+    out[0] = work[nb.uint64(pos[0])]
+    out[n - 1] = work[nb.uint64(pos[n - 1])]
+    for i in range(1, n - 1):          # cl and cr are 0 at the ends (distribution_weights)
+        out[i] = (work[nb.uint64(pos[i])] - cl[i] * work[nb.uint64(pos[i - 1])]
+                  - cr[i] * work[nb.uint64(pos[i + 1])])
     for r in range(k):
-        out[n + r] = work[pos[G[r]] + 1]
+        out[n + r] = work[nb.uint64(pos[G[r]] + 1)]
     out[me] = z
 
 
