@@ -309,13 +309,13 @@ def test_a_step_the_default_newton_control_cannot_solve_gets_the_fallback_global
     real = dist.newton_step
     tried = []
 
-    def newton_step(S, p, h0, theta, st, where, max_iter, globalisation=None):
+    def newton_step(S, p, h0, theta, st, where, max_iter, globalisation=None, **kw):
         mine = where.startswith("time step 6 ") and "substep" not in where and "after split" not in where
         if mine and (globalisation is None or dist.FALLBACK_GLOBALISATIONS.index(globalisation) < failing):
             tried.append((globalisation, False))
             raise ConvergenceError(where, 1.0, "made to fail")
         try:
-            out = real(S, p, h0, theta, st, where, max_iter, globalisation=globalisation)
+            out = real(S, p, h0, theta, st, where, max_iter, globalisation=globalisation, **kw)
         except ConvergenceError:
             if mine:
                 tried.append((globalisation, False))
@@ -402,10 +402,10 @@ def test_the_contraction_test_stops_earlier_at_the_same_roots(monkeypatch):
     starts = []
     step = dist.newton_step
 
-    def spy(S, p, h0, theta, st, where, max_iter):
+    def spy(S, p, h0, theta, st, where, max_iter, **kw):
         if re.fullmatch(r"time step \d+ \(t = [^)]*\)", where):
             starts.append((S, p.copy(), h0, theta.copy(), st, where))
-        return step(S, p, h0, theta, st, where, max_iter)
+        return step(S, p, h0, theta, st, where, max_iter, **kw)
     monkeypatch.setattr(dist, "newton_step", spy)
     rough_window("distributive", grid_points=512, max_dx_m=1.5e-6)
     monkeypatch.undo()
@@ -428,16 +428,32 @@ def test_the_contraction_test_stops_earlier_at_the_same_roots(monkeypatch):
     assert saved > 0
 
 
-def test_the_steady_start_goes_to_the_direct_solver_and_the_time_steps_to_the_kernel(monkeypatch):
-    # the steady start's system (no squeeze term) is beyond the distributive band at large N: it is
-    # solved by the direct solver; every time step and ramp pseudo-step by the distributive kernel
+def test_the_steady_start_tries_the_kernel_then_the_direct_solver(monkeypatch):
+    # the steady start (inv_dt 0) goes to the distributive kernel told to give up at its first
+    # unconverged GMRES (where the band does not capture the system, N 2048 at the pitch); the time
+    # steps and ramp pseudo-steps go to it without that stop. Given up, the direct solver takes the
+    # start, says so in the notes, and the engagement is the same to the Newton tolerance.
     seen = []
     kernel = dist.fb_newton_krylov
 
     def spy(*a):
-        seen.append(a[9])                    # inv_dt
+        seen.append((a[9], a[-1]))           # inv_dt, stop_on_linear_failure (the last argument)
         return kernel(*a)
     monkeypatch.setattr(dist, "fb_newton_krylov", spy)
     res = rough_window("distributive")
-    assert seen and min(seen) > 0.0
-    assert len(seen) >= np.count_nonzero(res.in_contact) - 1 + TUNING.rough_ramp
+    steady = [stop for inv_dt, stop in seen if inv_dt == 0.0]
+    assert steady == [True]
+    assert all(not stop for inv_dt, stop in seen if inv_dt > 0.0)
+    assert len(seen) >= np.count_nonzero(res.in_contact) - 1 + TUNING.rough_ramp + 1
+    assert not any("steady starts by the direct solver" in n for n in res.notes)
+
+    def gives_up_at_the_start(*a):
+        out = kernel(*a)
+        return (False,) + tuple(out[1:]) if a[9] == 0.0 else out
+    monkeypatch.setattr(dist, "fb_newton_krylov", gives_up_at_the_start)
+    direct = rough_window("distributive")
+    assert any(n.startswith("1 steady starts by the direct solver") for n in direct.notes), direct.notes
+    for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "rolling_friction_n", "asperity_load_fraction"):
+        a, b = getattr(res, name), getattr(direct, name)
+        # two paths to the same roots (tol_dp 1e-7 p_H): the outputs agree far inside 1e-4 of their peak
+        assert np.max(np.abs(a - b)) <= 1e-4 * np.max(np.abs(b)), name

@@ -49,7 +49,7 @@ PIVOT_THRESHOLD = 0.1  # band LU: rows exchanged only where the diagonal is belo
 def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
                      max_iter, h_c, gap_scale, open_width, max_step, tol_dp, tol_load, line_search, nonmonotone,
                      eta0, ln_term, z, p0, rho0, tau0, project_contact_fill, project_fill_bound, band_q,
-                     monotone_from, rtol_max, error_estimate, work):
+                     monotone_from, rtol_max, error_estimate, work, stop_on_linear_failure=False):
     """fischer_burmeister.fb_newton (the iteration of kernels_dense.fb_newton_dense: capped steps,
     backtracking over `line_search` trials with nonmonotone acceptance against the largest of the last
     `nonmonotone` merits, the fill-fraction projections, convergence on max|dp| / p_H, the step and the
@@ -61,7 +61,9 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     in that step (the convergence test of Hairer & Wanner, Solving ODEs II, 2nd ed. 1996, IV.8: it
     saves the last Newton step, which only confirmed that the one before was small).
     kern: K[|i - j|]; kf, nfft: its circulant spectrum (kernel_spectrum) and length; work: the arrays
-    of distributive_krylov.workspace.
+    of distributive_krylov.workspace. stop_on_linear_failure: not converged as soon as one Newton
+    step's GMRES does not converge (the band does not capture this system: the caller's direct
+    solver will).
     Returns (converged, p, theta, h0, iterations, last max step, load error, field evaluations,
     GMRES iterations, Newton steps whose GMRES did not converge); p and theta unclipped."""
     n = p.shape[0]
@@ -121,6 +123,8 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         n_sys += gits
         if not conv:
             n_fail += 1
+            if stop_on_linear_failure:
+                return False, p, theta, h0, it + 1, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail
         dp, dth, rsm = expand_step(d, a1, b1, a_part, t_part, G, ps, rs)
         dh0 = d[m - 1] * hs
         # step control (as fb_newton_dense): the cap, then backtracking on the row-scaled merit
@@ -178,10 +182,11 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
 FALLBACK_GLOBALISATIONS = ((1e-8, 1 << 30, 8), (1e-4, 0, 16))
 
 
-def newton_step(S, p, h0, theta, st, where: str, max_iter: int, globalisation=None):
+def newton_step(S, p, h0, theta, st, where: str, max_iter: int, globalisation=None, stop_on_linear_failure=False):
     """fb_newton's iteration from (p, h0, theta) by fb_newton_krylov -> (p, h0, fields, iterations,
     last step, load error); ConvergenceError naming the step if it does not converge. globalisation:
-    (GMRES ceiling, first monotone iteration, backtracking trials) instead of the tuning's."""
+    (GMRES ceiling, first monotone iteration, backtracking trials) instead of the tuning's;
+    stop_on_linear_failure: give up at the first Newton step whose GMRES does not converge."""
     from .fischer_burmeister import GAP_SCALE, solution      # that module calls this one
     grid, lb, tu = S.grid, S.lb, S.tuning
     spec = grid.kf
@@ -199,7 +204,7 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int, globalisation=No
         grid.dx, st.w, S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, OPEN_WIDTH, tu.max_step,
         tu.tol_dp, tu.tol_load, int(line_search), tu.fb_nonmonotone, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0,
         lb.tau0, tu.fb_project_contact_fill, tu.fb_project_fill_bound, tu.distributive_band,
-        int(monotone_from), float(rtol_max), tu.distributive_error_estimate, work)
+        int(monotone_from), float(rtol_max), tu.distributive_error_estimate, work, bool(stop_on_linear_failure))
     S.n_iter += its
     S.n_factor += its
     S.n_gmres += n_gm

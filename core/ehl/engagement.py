@@ -351,6 +351,9 @@ class _Engagement:
         if solver.n_globalisation_fallback:
             notes.append(f"{solver.n_globalisation_fallback} time steps solved only with the distributive kernel's "
                          f"fallback globalisations (exact steps with nonmonotone acceptance, or deeper backtracking)")
+        if solver.n_steady_direct:
+            notes.append(f"{solver.n_steady_direct} steady starts by the direct solver (the distributive kernel's GMRES "
+                         "did not converge there)")
         if solver.n_warm_fail or solver.n_predict_retry:
             notes.append(f"first guesses that failed (the step solved from the next start): {solver.n_warm_fail} "
                          f"warm-start, {solver.n_predict_retry} transported")

@@ -15,6 +15,7 @@ from .gmres import FBSystem
 from .grid import DENSE_DEFLECTION_MAX_N
 
 GAP_SCALE = 1.0     # the kernels' gap branch measures h - h_c in units of this many h_c
+STEADY_DISTRIBUTIVE_MAX = 40   # Newton iterations the distributive kernel gets at a steady start (fb_newton)
 
 
 def fb_system(S, p, h0, theta, st: Step):
@@ -195,8 +196,9 @@ def extrapolate(S, p, theta, h0, pt, tt, travel_nodes):
 
 
 def by_distributive_kernel(S, st: Step, krylov: bool) -> bool:
-    """Whether fb_newton solves this step by the distributive kernel: its time steps, not the steady
-    start (inv_dt 0), and not when the other (Krylov) path was asked for."""
+    """Whether fb_newton solves this step by the distributive kernel alone: its time steps, not the
+    steady start (inv_dt 0: tried by the kernel, then by the direct solver), and not when the other
+    (Krylov) path was asked for."""
     return S.linear_solver == "distributive" and not krylov and bool(st.inv_dt)
 
 
@@ -204,10 +206,18 @@ def fb_newton(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool
     """The Newton iteration of solve_fb from (p, h0, theta)."""
     n = S.grid.n
     ps = S.p_scale
-    # the steady start (inv_dt 0) by the direct solver: at N 2048 its system is beyond the distributive
-    # band (GMRES(60 x 3) failed in every Newton iteration, 400 iterations without convergence)
     if by_distributive_kernel(S, st, krylov):
         return distributive.newton_step(S, p, h0, theta, st, where, max_iter)
+    if S.linear_solver == "distributive" and not krylov:
+        # the steady start (inv_dt 0): the distributive kernel solves it in 7-19 iterations at the
+        # default grid, 10-30x faster than the direct solver; where its band does not capture the
+        # system (N 2048 at the pitch: GMRES(60 x 3) failed in every Newton iteration) it gives up at
+        # the first unconverged GMRES, and the direct solver below takes the start
+        try:
+            return distributive.newton_step(S, p, h0, theta, st, where, min(max_iter, STEADY_DISTRIBUTIVE_MAX),
+                                            stop_on_linear_failure=True)
+        except ConvergenceError:
+            S.n_steady_direct += 1
     if S.tuning.fb_newton_kernel and not krylov and not S.lu_reuse and n <= DENSE_DEFLECTION_MAX_N:
         return fb_newton_kernel(S, p, h0, theta, st, where, max_iter)
     cap = S.tuning.max_step * max(1.0, float(p.max()) / ps)

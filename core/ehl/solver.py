@@ -61,6 +61,7 @@ class StepSolver:
         self.n_fallback = 0              # Newton steps that GMRES failed and a dense LU solved
         self.n_gmres_short = 0           # distributive Newton steps taken with GMRES short of its tolerance
         self.n_globalisation_fallback = 0  # steps only distributive.FALLBACK_GLOBALISATIONS solved
+        self.n_steady_direct = 0         # steady starts the distributive kernel gave up on (fischer_burmeister.fb_newton)
         self.n_factor = 0
         self.n_iter = 0
         self.n_fft = 0
