@@ -10,7 +10,7 @@ continuation up from 500 Hz, then one rough engagement on its kinematics, solved
 tolerance 0.99e-7 and 1.01e-7 p_H (the roots move by about 1e-8 p_H), then the dynamics with each
 engagement's lubrication. Prints the steps whose states differ by more than 1e-5 of the peak
 pressure, their friction, and DTE, Fby, Fbx rms and cm max from each. Writes
-docs/results/rough_roots_<f>hz[_dx<um>].png (Fs along the engagement and the difference between the two, and
+docs/results/rough_roots_<f>hz[_rq<um>][_dx<um>].png (Fs along the engagement and the difference between the two, and
 the pressure at the step that differs most).
 """
 from __future__ import annotations
@@ -94,7 +94,8 @@ def main(argv=None):
     fig.tight_layout()
     OUT.mkdir(parents=True, exist_ok=True)
     tag = "".join(f"_dx{v * 1e6:g}" if k == "ehl.max_dx_m" else f"_{k.split('.')[-1]}{v}" for k, v in extra.items())
-    path = OUT / f"rough_roots_{f_hz:.0f}hz{tag}.png"
+    rq_tag = "" if rq_um == 0.66 else f"_rq{rq_um:g}"     # the default roughness keeps the short name
+    path = OUT / f"rough_roots_{f_hz:.0f}hz{rq_tag}{tag}.png"
     fig.savefig(path, dpi=110)
     print(f"wrote {path}")
 
