@@ -210,7 +210,7 @@ def fb_newton(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool
         return distributive.newton_step(S, p, h0, theta, st, where, max_iter)
     if S.linear_solver == "distributive" and not krylov:
         # the steady start (inv_dt 0): the distributive kernel solves it in 7-19 iterations at the
-        # default grid, 10-30x faster than the direct solver; where its band does not capture the
+        # default grid, 3-30x faster than the direct solver; where its band does not capture the
         # system (N 2048 at the pitch: GMRES(60 x 3) failed in every Newton iteration) it gives up at
         # the first unconverged GMRES, and the direct solver below takes the start
         try:

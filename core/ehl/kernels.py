@@ -47,7 +47,7 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
               eta0, ln_term, z, p0, rho0, tau0):
     """Fields, residual rows and Fischer-Burmeister partials of the mass-conserving system at
     (p, h, theta) in one kernel: the same formulas as fields.fields (theta given), fields.residual and
-    fields.fischer_burmeister, which stay the reference (a test compares them). One pass instead of
+    fields.fischer_burmeister, which stay the reference (a test compares them). One kernel instead of
     ~60 numpy calls: a small grid's Newton iteration was dominated by their call overhead.
     Returns (rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, open, dopen, resid, da, db, gap);
     resid = [Reynolds rows, phi rows, load row]."""
