@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tribodyn.ros_env import apply_loopback_env
+from tribodyn.ros_env import SUPERVISOR_PID_ENV, apply_loopback_env
 
 apply_loopback_env()
 
@@ -301,8 +301,6 @@ def init(args=None):
     signal.signal(signal.SIGTERM, _on_signal)
 
 
-# the supervisor puts its pid here; a node started by it ends when it dies (no orphans)
-SUPERVISOR_PID_ENV = "TRIBODYN_SUPERVISOR_PID"
 ORPHAN_GRACE_S = 1.2     # a node whose supervisor died gets this long to close its files, then exits
 
 

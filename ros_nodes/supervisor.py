@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from tribodyn.ros_env import loopback_env
+from tribodyn.ros_env import SUPERVISOR_PID_ENV, loopback_env
 
 # start order; stop order is the reverse (recorder and bridge stop last)
 SUITE = ("recorder", "rerun_bridge", "ehl", "sensor_publisher", "dynamics")
@@ -81,7 +81,7 @@ class Supervisor:
             out = open(log_path, "ab")
         else:
             out = None
-        env = {**self.env, "TRIBODYN_SUPERVISOR_PID": str(os.getpid())}    # the node ends when we die
+        env = {**self.env, SUPERVISOR_PID_ENV: str(os.getpid())}    # the node ends when we die
         proc = subprocess.Popen(self.command(spec), env=env, stdout=out, stderr=subprocess.STDOUT if out else None,
                                 start_new_session=True)
         if out:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tribodyn.ros_env import loopback_env
+from tribodyn.ros_env import SUPERVISOR_PID_ENV, loopback_env
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
@@ -42,6 +42,9 @@ def run(cmd, env, timeout=60, cwd=ROOT, check=True):
 
 
 def start(cmd, env, cwd=ROOT):
+    """A background process of the test; a node among them ends when the test process dies (a
+    killed pytest run left its nodes running), as under the supervisor."""
+    env = {**env, SUPERVISOR_PID_ENV: str(os.getpid())}
     return subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -24,6 +24,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+# a node started with this set to its parent's pid ends when that parent dies (ros_nodes._common.watch_supervisor):
+# the supervisor sets it for its nodes, the tests for the nodes they start
+SUPERVISOR_PID_ENV = "TRIBODYN_SUPERVISOR_PID"
+
 PROFILE_PATH = Path(__file__).resolve().parent.parent / "ros_nodes" / "fastdds_loopback.xml"
 OVERRIDE_VAR = "TRIBODYN_DDS_OVERRIDE"
 PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
