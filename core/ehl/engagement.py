@@ -46,6 +46,16 @@ def solve_engagement(kin: PairKinematics, lub: LubricantState, roughness: Roughn
         snapshots, progress, warm_start, keep_states, step_solver)
 
 
+# the step solver's counters that an engagement reports in its notes, and what each counts
+COUNTED_NOTES = (
+    ("n_gmres_short", "Newton steps taken with GMRES short of its tolerance (distributive; a step converges only "
+                      "after a step whose GMRES converged)"),
+    ("n_globalisation_fallback", "time steps solved only with the distributive kernel's fallback globalisations "
+                                 "(exact steps with nonmonotone acceptance, or deeper backtracking)"),
+    ("n_steady_direct", "steady starts by the direct solver (the distributive kernel's GMRES did not converge there)"),
+)
+
+
 class _Engagement:
     """The set-up of one engagement (grid, time steps, interpolated inputs, roughness placement) and
     its time march."""
@@ -345,15 +355,10 @@ class _Engagement:
         if self.switched:
             notes.append(f"{len(self.switched)} time steps (first: {self.switched[0]}) failed with every split of the "
                          f"{'Krylov' if solver.krylov_newton else 'dense'} linear solver and were solved with the other")
-        if solver.n_gmres_short:
-            notes.append(f"{solver.n_gmres_short} Newton steps taken with GMRES short of its tolerance (distributive; "
-                         "a step converges only after a step whose GMRES converged)")
-        if solver.n_globalisation_fallback:
-            notes.append(f"{solver.n_globalisation_fallback} time steps solved only with the distributive kernel's "
-                         f"fallback globalisations (exact steps with nonmonotone acceptance, or deeper backtracking)")
-        if solver.n_steady_direct:
-            notes.append(f"{solver.n_steady_direct} steady starts by the direct solver (the distributive kernel's GMRES "
-                         "did not converge there)")
+        for counter, what in COUNTED_NOTES:
+            count = getattr(solver, counter)
+            if count:
+                notes.append(f"{count} {what}")
         if solver.n_warm_fail or solver.n_predict_retry:
             notes.append(f"first guesses that failed (the step solved from the next start): {solver.n_warm_fail} "
                          f"warm-start, {solver.n_predict_retry} transported")

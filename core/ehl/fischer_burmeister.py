@@ -195,11 +195,16 @@ def extrapolate(S, p, theta, h0, pt, tt, travel_nodes):
     return pe, te, h0 + alpha[2] * step[2]
 
 
+def on_distributive_path(S, krylov: bool) -> bool:
+    """Whether fb_newton takes its steps to the distributive kernel (linear_solver "distributive",
+    and not the other (Krylov) path asked for)."""
+    return S.linear_solver == "distributive" and not krylov
+
+
 def by_distributive_kernel(S, st: Step, krylov: bool) -> bool:
     """Whether fb_newton solves this step by the distributive kernel alone: its time steps, not the
-    steady start (inv_dt 0: tried by the kernel, then by the direct solver), and not when the other
-    (Krylov) path was asked for."""
-    return S.linear_solver == "distributive" and not krylov and bool(st.inv_dt)
+    steady start (inv_dt 0: tried by the kernel, then by the direct solver)."""
+    return on_distributive_path(S, krylov) and bool(st.inv_dt)
 
 
 def fb_newton(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool):
@@ -208,7 +213,7 @@ def fb_newton(S, p, h0, theta, st: Step, where: str, max_iter: int, krylov: bool
     ps = S.p_scale
     if by_distributive_kernel(S, st, krylov):
         return distributive.newton_step(S, p, h0, theta, st, where, max_iter)
-    if S.linear_solver == "distributive" and not krylov:
+    if on_distributive_path(S, krylov):
         # the steady start (inv_dt 0): the distributive kernel solves it in 7-19 iterations at the
         # default grid, 3-30x faster than the direct solver; where its band does not capture the
         # system (N 2048 at the pitch: GMRES(60 x 3) failed in every Newton iteration) it gives up at
