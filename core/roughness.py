@@ -35,6 +35,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 from .config import Roughness
@@ -47,6 +48,21 @@ SYNTHETIC_SPACING_M = 0.25e-6   # synthetic profiles are generated at this spaci
 MAX_TRACE_SPAN_M = 0.1
 
 
+@nb.njit(cache=True)
+def periodic_interp(z, xi0, spacing, xi):
+    """z (heights at xi0 + k spacing) linearly interpolated at xi, periodic beyond the trace (twice a
+    rough time step on the whole grid: one call instead of ten array passes)."""
+    n = z.shape[0]
+    out = np.empty(xi.shape[0])
+    for i in range(xi.shape[0]):
+        s = (xi[i] - xi0) / spacing
+        f = np.floor(s)
+        w = s - f
+        j = int(f) % n
+        out[i] = (1.0 - w) * z[j] + w * z[(j + 1) % n]
+    return out
+
+
 @dataclass(frozen=True)
 class Profile:
     """Heights z [m] at xi = xi0 + k * spacing (material coordinate of one surface)."""
@@ -56,13 +72,9 @@ class Profile:
 
     def at(self, xi_m) -> np.ndarray:
         """Linear interpolation; periodic beyond the trace."""
-        n = self.z_m.shape[0]
-        s = (np.asarray(xi_m, dtype=float) - self.xi0_m) / self.spacing_m
-        i0 = np.floor(s)
-        w = s - i0
-        i0 = i0.astype(np.int64) % n
-        i1 = (i0 + 1) % n
-        return (1.0 - w) * self.z_m[i0] + w * self.z_m[i1]
+        xi = np.asarray(xi_m, dtype=float)
+        return periodic_interp(np.ascontiguousarray(self.z_m, dtype=float), float(self.xi0_m), float(self.spacing_m),
+                               np.ascontiguousarray(xi.ravel())).reshape(xi.shape)
 
     @property
     def rq_m(self) -> float:

@@ -618,6 +618,42 @@ def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution():
     assert np.max(np.abs(pc - pb)) <= 1e-6 * pb.max() and abs(h0c - h0b) <= 1e-6 * abs(h0b)
 
 
+@pytest.mark.parametrize("half_width_m", [8e-6, 200e-6])
+def test_gap_closing_is_the_elastic_contact_of_the_asperity(half_width_m):
+    # kernels.close_gaps on a smooth parabolic asperity pressed 80 nm into a flat 50 nm film (no other
+    # pressure): the contact pressure dp >= 0 on the closed patch A with K_AA dp_A = h_c - h_A. It sums
+    # K dp over dp's columns for up to DIRECT_DEFLECTION_MAX_K contacts and uses the FFT above: the narrow
+    # asperity closes a few nodes, the wide one tens. Checked against the dense solve of the same
+    # problem (Toeplitz K) and the contact conditions; measured 2 and 50 nodes, 0 and 1.6e-14 of the peak
+    # off the dense solve; asserted 1e-9.
+    from tribodyn.core.ehl import kernels as kk
+    grid = ehl.Grid(1e-4, 256, 2.27e11)
+    hc = ehl.CONTACT_FILM_M
+    u = grid.x / half_width_m
+    rough = 80e-9 * np.maximum(1.0 - u * u, 0.0)
+    zero = np.zeros(grid.n)
+    q, _ = kk.close_gaps(zero, 50e-9, zero, rough, grid.kern, grid.kf, int(grid.nfft), hc, 10)
+    h = 50e-9 + grid.deflect(q) - rough
+    A = q > 0
+    assert A.sum() >= 2 and (A.sum() > kk.DIRECT_DEFLECTION_MAX_K) == (half_width_m > 20e-6), A.sum()
+    assert np.all(q >= 0) and h[1:-1].min() >= hc * (1 - 1e-9)
+    assert np.allclose(h[A], hc, rtol=1e-9, atol=0)
+    dense = np.linalg.solve(grid.dense[np.ix_(A, A)], hc - (50e-9 - rough[A]))
+    assert np.max(np.abs(q[A] - dense)) <= 1e-9 * dense.max()
+
+
+def test_transport_is_numpy_interp():
+    # fields.transport (the predictor's carry of p and theta with the surfaces' travel) runs as a numba
+    # kernel written as numpy.interp(i - nodes, i, a) term by term: the same numbers, at integer,
+    # fractional, negative and beyond-the-grid shifts
+    rng = np.random.default_rng(3)
+    for n in (2, 7, 1024):
+        a = rng.random(n)
+        i = np.arange(n, dtype=float)
+        for nodes in (0.25, 1.0, 1.75, 3.0 - 1e-12, -0.6, -2.0, n + 0.5):
+            assert np.array_equal(fd.transport(a, nodes), np.interp(i - nodes, i, a)), (n, nodes)
+
+
 def test_transported_and_closed_start_is_nearer_the_step_solution():
     # the predictor carries the previous pressure with the surfaces' travel over the step and closes
     # the gaps the moved asperities open; it is a better first guess than the previous state itself
@@ -997,9 +1033,12 @@ def test_friction_kernel_is_the_numpy_sums(rq_m, monkeypatch):
                          EHLOptions(grid_points=256, max_dx_m=3e-6))
     assert len(seen) >= 5
     for a in seen:
+        # the engagement passes the film weight it also uses for the asperity load share: the state's own
+        assert len(a) == 10 and np.array_equal(a[9], res.film_weight(a[1]))
         for form in ("paper", "eyring"):
-            got = res.friction_forces(*a[:-1], form)
-            ref = friction_forces_reference(*a[:-1], form)
+            got = res.friction_forces(*a[:8], form)
+            assert got == res.friction_forces(*a[:8], form, a[9])
+            ref = friction_forces_reference(*a[:8], form)
             for g, r, name in zip(got, ref, ("cm", "fs", "fr", "f1", "f2", "power")):
                 assert abs(g - r) <= 1e-12 * max(abs(r), 1e-300), (name, form, g, r)
     if rq_m:

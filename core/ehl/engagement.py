@@ -309,12 +309,13 @@ class _Engagement:
             m_prev2 = m_prev if (m_prev is not None and regular and k > 0 and contact_on[k - 1]) else None
             m_prev, cav, theta = F.carry, F.cav, F.theta
             iters[k] = its
+            w_film = film_weight(F)
             cm, fs, fr, f1, f2, pw = friction_forces(p, F, st, self.U1k[k], self.U2k[k], grid, self.lb, self.face,
-                                                     self.options.friction_form)
+                                                     self.options.friction_form, w_film)
             out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
             tot = p.sum()
             # asperity share of the load: contact nodes (active set) or the closed part 1 - openness (FB)
-            closed = F.contact if F.open is None else 1.0 - film_weight(F)
+            closed = F.contact if F.open is None else 1.0 - w_film
             out["ale"][k] = np.sum(closed * p) / tot if tot > 0 else 0.0
             out["lbe"][k] = eload
             press = p > 0

@@ -128,8 +128,7 @@ def transport(a, nodes: float):
     """a carried downstream by `nodes` grid nodes (linear interpolation; the inlet end value held)."""
     if nodes == 0.0:
         return a.copy()
-    i = np.arange(a.shape[0], dtype=float)
-    return np.interp(i - nodes, i, a)
+    return kern.transport(np.ascontiguousarray(a, dtype=float), float(nodes))     # numpy.interp's numbers
 
 
 def smoothstep(h, width):

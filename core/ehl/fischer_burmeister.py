@@ -185,9 +185,9 @@ def extrapolate(S, p, theta, h0, pt, tt, travel_nodes):
     alpha = [1.0] * 3
     if S.tuning.fb_extrapolate_fit:
         for j in range(3):
-            e = None if last["step"] is None else np.asarray(last["step"][j], dtype=float)
-            ee = 0.0 if e is None else float(np.sum(e * e))
-            alpha[j] = min(1.0, max(0.0, float(np.sum((got[j] - last["base"][j]) * e)) / ee)) if ee > 0 else 0.0
+            e = None if last["step"] is None else np.asarray(last["step"][j], dtype=float).ravel()
+            ee = 0.0 if e is None else float(np.dot(e, e))
+            alpha[j] = min(1.0, max(0.0, float(np.dot(np.ravel(got[j] - last["base"][j]), e)) / ee)) if ee > 0 else 0.0
     pe = np.maximum(pt + alpha[0] * step[0], 0.0)
     te = np.clip(tt + alpha[1] * step[1], 0.0, 1.0)
     pe[0] = pe[-1] = 0.0
@@ -302,32 +302,13 @@ def solution(S, p, h0, theta, st: Step):
 
 def close_gaps(S, p, h0, st: Step, rounds: int = 10):
     """Predictor: the moved roughness, under the previous pressure, leaves nodes below the contact
-    film (by up to ten contact films), from which the semismooth Newton wanders for tens of iterations. Add the pressure dp >= 0 at those nodes that
-    brings them back to h_c (the small elastic contact problem K_AA dp_A = h_c - h_A; nodes with
-    dp < 0 leave A, nodes the deflection closes join it)."""
+    film (by up to ten contact films), from which the semismooth Newton wanders for tens of iterations.
+    Add the pressure dp >= 0 at those nodes that brings them back to h_c (the small elastic contact
+    problem K_AA dp_A = h_c - h_A; nodes with dp < 0 leave A, nodes the deflection closes join it;
+    kernels.close_gaps)."""
     grid = S.grid
-    h = film(p, h0, st, grid)
-    S.n_fft += 1
-    hc = CONTACT_FILM_M
-    act = h < hc
-    act[0] = act[-1] = False
-    if not act.any():
-        return p
-    dp = np.zeros_like(p)
-    for _ in range(rounds):
-        A = np.nonzero(act)[0]
-        dA = np.linalg.solve(grid.kern[np.abs(A[:, None] - A[None, :])], hc - h[A])
-        dp[:] = 0.0
-        dp[A] = dA
-        neg = dA < 0.0
-        hn = h + grid.deflect(dp)
-        S.n_fft += 1
-        new = (hn < hc * (1.0 - 1e-9)) & ~act
-        new[0] = new[-1] = False
-        if not neg.any() and not new.any():
-            break
-        act[A[neg]] = False
-        act |= new
-        if not act.any():
-            return p
-    return p + np.maximum(dp, 0.0)
+    q, n_fft = kern.close_gaps(np.ascontiguousarray(p, dtype=float), float(h0), grid.x * grid.x / (2.0 * st.req),
+                               np.ascontiguousarray(st.rough, dtype=float), grid.kern, grid.kf, int(grid.nfft),
+                               CONTACT_FILM_M, int(rounds))
+    S.n_fft += n_fft
+    return q

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .distributive_krylov import deflect, film
+
 
 @nb.njit(cache=True)
 def carried_mass(m, mfloor, cav):
@@ -258,3 +260,86 @@ def expand_step(d, a1, b1, a_part, t_part, G, p_scale, rs):
     merit_scale[:n] = rs[:n]
     merit_scale[2 * n] = rs[m - 1]
     return dp, dth, merit_scale
+
+
+# ---------------------------------------------------------------------------------------------
+# the predictor of a rough time step (fischer_burmeister.fb_cold)
+
+DIRECT_DEFLECTION_MAX_K = 16    # close_gaps: K dp summed over dp's k nonzero columns up to this k, else by FFT
+
+@nb.njit(cache=True)
+def transport(a, nodes):
+    """a carried downstream by `nodes` grid nodes by linear interpolation, the end values held:
+    numpy.interp(i - nodes, i, a) term by term (the same formula, so the same numbers)."""
+    n = a.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        x = i - nodes
+        if x < 0.0:
+            out[i] = a[0]
+            continue
+        j = int(np.floor(x))
+        if j >= n - 1:
+            out[i] = a[n - 1]
+        elif x == j:
+            out[i] = a[j]
+        else:
+            out[i] = (a[j + 1] - a[j]) * (x - j) + a[j]
+    return out
+
+
+@nb.njit(cache=True)
+def close_gaps(p, h0, parabola, rough, kern, kf, nfft, h_c, rounds):
+    """The contact pressure dp >= 0 that brings the nodes below the contact film h_c back to it under
+    p: the small elastic contact problem K_AA dp_A = h_c - h_A on the set A, re-formed up to `rounds`
+    times (nodes with dp < 0 leave A, nodes the deflection closes join it; the ends never).
+    Returns (p + max(dp, 0), or p itself where no gap is closed; deflections evaluated)."""
+    n = p.shape[0]
+    Kp, h = np.empty(n), np.empty(n)
+    film(p, h0, parabola, rough, kf, nfft, Kp, h)
+    n_fft = 1
+    act = np.zeros(n, np.bool_)
+    for i in range(1, n - 1):
+        act[i] = h[i] < h_c
+    if not act.any():
+        return p, n_fft
+    dp, Kd = np.zeros(n), np.empty(n)
+    for _ in range(rounds):
+        A = np.nonzero(act)[0]
+        k = A.shape[0]
+        M, r = np.empty((k, k)), np.empty(k)
+        for a in range(k):
+            r[a] = h_c - h[A[a]]
+            for b in range(k):
+                M[a, b] = kern[abs(A[a] - A[b])]
+        dA = np.linalg.solve(M, r)
+        dp[:] = 0.0
+        leave = False
+        for a in range(k):
+            dp[A[a]] = dA[a]
+            leave = leave or dA[a] < 0.0
+        if k <= DIRECT_DEFLECTION_MAX_K:
+            # K dp from its k columns: exact, and cheaper than the FFT for a few contacts
+            for i in range(n):
+                v = 0.0
+                for a in range(k):
+                    v += kern[abs(i - A[a])] * dA[a]
+                Kd[i] = v
+        else:
+            deflect(dp, kf, nfft, Kd)
+            n_fft += 1
+        join = False
+        for i in range(1, n - 1):
+            if not act[i] and h[i] + Kd[i] < h_c * (1.0 - 1e-9):
+                act[i] = join = True
+        if not leave and not join:
+            break
+        for a in range(k):
+            if dA[a] < 0.0:
+                act[A[a]] = False
+        if not act.any():
+            return p, n_fft
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = p[i] + max(dp[i], 0.0)
+    return out, n_fft

@@ -118,8 +118,10 @@ def film_weight(F: Fields) -> np.ndarray:
     return smoothstep(F.h, FRICTION_BLEND_WIDTH * CONTACT_FILM_M)[0]
 
 
-def friction_forces(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, lb: Lub, face: float, form: str):
-    """(cm, Fs, Fr, F1, F2, friction power from the grid) for one solved step.
+def friction_forces(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, lb: Lub, face: float, form: str,
+                    weight: np.ndarray | None = None):
+    """(cm, Fs, Fr, F1, F2, friction power from the grid) for one solved step (weight: film_weight(F)
+    if the caller has it).
 
     Each node's shear is the film's (weight w) plus boundary friction mu_b p (weight 1 - w). Active
     set: w = 0 at contact nodes (h <= h_c), 1 elsewhere. Fischer-Burmeister: w = smoothstep from 0 at
@@ -127,7 +129,8 @@ def friction_forces(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, 
     to a contact (the switch from viscous to boundary shear at one node changed Fs by 50 % for a
     1e-8 load change, measured on a rough window). The film shear is eta* du / h ("paper", Eq. 7-8)
     or tau0 asinh(eta du / (tau0 h)) ("eyring"), h held at h_c or above; the rolling shear h/2 dp/dx."""
-    return _friction_sums(np.ascontiguousarray(p, dtype=float), F.h, F.contact, F.etas, F.eta, film_weight(F),
+    w = film_weight(F) if weight is None else weight
+    return _friction_sums(np.ascontiguousarray(p, dtype=float), F.h, F.contact, F.etas, F.eta, w,
                           grid.dx * face, 1.0 / grid.dx, st.u1, st.u2, u1k, u2k, lb.mu_b, lb.tau0, form == "eyring")
 
 
