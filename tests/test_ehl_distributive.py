@@ -457,3 +457,21 @@ def test_the_steady_start_tries_the_kernel_then_the_direct_solver(monkeypatch):
         a, b = getattr(res, name), getattr(direct, name)
         # two paths to the same roots (tol_dp 1e-7 p_H): the outputs agree far inside 1e-4 of their peak
         assert np.max(np.abs(a - b)) <= 1e-4 * np.max(np.abs(b)), name
+
+
+def test_eight_way_reductions_are_the_sums():
+    # distributive_krylov.dot, total and scaled_norm add in eight partial sums (a sequential sum is a
+    # chain of dependent additions): every length, including the tails below a multiple of eight,
+    # against math.fsum (exactly rounded); round-off only, asserted 1e-13 relative
+    import math
+
+    from tribodyn.core.ehl.distributive_krylov import dot, scaled_norm, total
+    rng = np.random.default_rng(5)
+    for m in list(range(0, 18)) + [1031]:
+        a, b = rng.standard_normal(m + 3), rng.standard_normal(m + 3)
+        ref = math.fsum(a[:m] * b[:m])
+        scale = math.fsum(np.abs(a[:m] * b[:m])) + 1e-300
+        assert abs(dot(a, b, m) - ref) <= 1e-13 * scale, m
+        assert abs(total(a[:m]) - math.fsum(a[:m])) <= 1e-13 * (math.fsum(np.abs(a[:m])) + 1e-300), m
+        norm = math.sqrt(math.fsum((a[:m] * b[:m]) ** 2))
+        assert abs(scaled_norm(a[:m], b[:m]) - norm) <= 1e-13 * norm, m

@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import ConvergenceError
 from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution,
                                   distribution_weights, film, gmres, preconditioner_band, row_scales,
-                                  workspace)
+                                  scaled_norm, workspace)
 from .fields import CONTACT_FILM_M, OPEN_WIDTH
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
 
@@ -133,7 +133,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         deflect(dp, kf, nfft, Kstep)
         lam = 1.0 if mx < cap else cap / mx
         gap0 = gap.copy()
-        merits[it] = np.sqrt(np.sum((resid * rsm) ** 2))
+        merits[it] = scaled_norm(resid, rsm)
         window = nonmonotone if it < monotone_from else 1
         mref = merits[max(0, it - window + 1):it + 1].max()
         for trial in range(line_search):
@@ -151,7 +151,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
                 pt, h, tt, m_old, inv_dt, ur, us, dx, w, ps, h_c, gap_scale, open_width, eta0, ln_term, z, p0,
                 rho0, tau0)
             n_sys += 1
-            if np.sqrt(np.sum((resid * rsm) ** 2)) <= (1.0 - 1e-4 * lam) * mref or mx * lam < tol_dp:
+            if scaled_norm(resid, rsm) <= (1.0 - 1e-4 * lam) * mref or mx * lam < tol_dp:
                 break
         p, theta, h0 = pt.copy(), tt.copy(), ht
         Kp[:] = Kt

@@ -25,6 +25,74 @@ def kernel_spectrum(kern: np.ndarray, nfft: int) -> np.ndarray:
     return np.ascontiguousarray(np.fft.rfft(circ).real)
 
 
+# Reductions in eight partial sums. numba keeps floating-point additions in program order, so a
+# plain `s += a[l] * b[l]` loop is one chain of dependent additions (about 4 cycles each) and keeps
+# the loop around it from vectorising; eight chains run side by side. The sums differ from the
+# sequential ones by round-off only. Measured: GMRES's Gram-Schmidt was the largest part of a
+# Krylov iteration at N 1024 (docs/performance.md).
+
+@nb.njit(cache=True, inline="always")   # inlined: as a call it kept a third of the gain
+def dot(a, b, m):
+    """sum of a[l] b[l] over l < m."""
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    m8 = m - m % 8
+    for l in range(0, m8, 8):
+        s0 += a[l] * b[l]
+        s1 += a[l + 1] * b[l + 1]
+        s2 += a[l + 2] * b[l + 2]
+        s3 += a[l + 3] * b[l + 3]
+        s4 += a[l + 4] * b[l + 4]
+        s5 += a[l + 5] * b[l + 5]
+        s6 += a[l + 6] * b[l + 6]
+        s7 += a[l + 7] * b[l + 7]
+    for l in range(m8, m):
+        s0 += a[l] * b[l]
+    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+
+
+@nb.njit(cache=True, inline="always")   # inlined: as a call it kept a third of the gain
+def total(a):
+    """sum of a."""
+    m = a.shape[0]
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    m8 = m - m % 8
+    for l in range(0, m8, 8):
+        s0 += a[l]
+        s1 += a[l + 1]
+        s2 += a[l + 2]
+        s3 += a[l + 3]
+        s4 += a[l + 4]
+        s5 += a[l + 5]
+        s6 += a[l + 6]
+        s7 += a[l + 7]
+    for l in range(m8, m):
+        s0 += a[l]
+    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+
+
+@nb.njit(cache=True, inline="always")   # inlined: as a call it kept a third of the gain
+def scaled_norm(r, s):
+    """|r * s| (Euclidean) without a temporary array."""
+    m = r.shape[0]
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    m8 = m - m % 8
+    for l in range(0, m8, 8):
+        t0, t1, t2, t3 = r[l] * s[l], r[l + 1] * s[l + 1], r[l + 2] * s[l + 2], r[l + 3] * s[l + 3]
+        t4, t5, t6, t7 = r[l + 4] * s[l + 4], r[l + 5] * s[l + 5], r[l + 6] * s[l + 6], r[l + 7] * s[l + 7]
+        s0 += t0 * t0
+        s1 += t1 * t1
+        s2 += t2 * t2
+        s3 += t3 * t3
+        s4 += t4 * t4
+        s5 += t5 * t5
+        s6 += t6 * t6
+        s7 += t7 * t7
+    for l in range(m8, m):
+        t0 = r[l] * s[l]
+        s0 += t0 * t0
+    return np.sqrt(((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7)))
+
+
 @nb.njit(cache=True)
 def deflect(p, kf, nfft, out):
     """out = K p (Toeplitz) by the circulant convolution of length nfft with spectrum kf."""
@@ -142,9 +210,8 @@ def jacobian_apply(v, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, k
     for i in range(n):
         dp[i] = ps * b1[i] * v[i]
     deflect(dp, kf, nfft, Kdp)
-    sdp = 0.0
+    sdp = total(dp)
     for i in range(n):
-        sdp += dp[i]
         Kdp[i] += z * hs
     for i in range(n):
         acc = ap[1, i] * dp[i] + ah[1, i] * Kdp[i] + tdiag[i] * a1[i] * v[i]
@@ -347,10 +414,7 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, out):
     for r in range(k):
         work[nb.uint64(pos[G[r]] + 1)] = v[n + r]
     band_solve(AB, me, kl, kl, ipiv, work, reach)
-    s = 0.0
-    for i in range(me):
-        s += row[i] * work[i]
-    z = (s - v[me]) / row_u
+    z = (dot(row, work, me) - v[me]) / row_u
     for i in range(me):
         work[i] -= z * u[i]
     out[0] = work[nb.uint64(pos[0])]
@@ -390,12 +454,12 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
     w = np.empty(m)
     r = b.copy()
     x[:] = 0.0
-    bnorm = np.sqrt(np.sum(b * b))
+    bnorm = np.sqrt(dot(b, b, m))
     if bnorm == 0.0:
         return 0, True
     its = 0
     for cycle in range(cycles):
-        beta = np.sqrt(np.sum(r * r))
+        beta = np.sqrt(dot(r, r, m))
         if beta <= rtol * bnorm:
             return its, True
         for l in range(m):
@@ -408,13 +472,11 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
             precondition(V[j], G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, Z[j])
             jacobian_apply(Z[j], G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w)
             for i in range(j + 1):
-                h = 0.0
-                for l in range(m):
-                    h += w[l] * V[i, l]
+                h = dot(w, V[i], m)
                 H[i, j] = h
                 for l in range(m):
                     w[l] -= h * V[i, l]
-            hn = np.sqrt(np.sum(w * w))
+            hn = np.sqrt(dot(w, w, m))
             H[j + 1, j] = hn
             if hn > 0.0:
                 for l in range(m):
@@ -443,4 +505,4 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
         jacobian_apply(x, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w)
         for l in range(m):
             r[l] = b[l] - w[l]
-    return its, np.sqrt(np.sum(r * r)) <= rtol * bnorm
+    return its, np.sqrt(dot(r, r, m)) <= rtol * bnorm

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from .distributive_krylov import deflect, film
+from .distributive_krylov import deflect, film, total
 
 
 @nb.njit(cache=True)
@@ -76,7 +76,6 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
         qz = np.exp(z * np.log(q))         # = q ** z; pow() made this loop 11 % slower (the same to 1e-14)
         eta[i] = eta0 * np.exp(ln_term * (qz - 1.0))
         dln[i] = ln_term * z * qz / q * inv_p0 if pi >= 0.0 else 0.0
-    psum = 0.0
     for i in range(n):
         pi = p[i]
         pp = pi if pi > 0.0 else 0.0
@@ -115,7 +114,6 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
             da[i] = 1.0 - a / r
             db[i] = 1.0 - b / r
         resid[n + i] = a + b - r
-        psum += pi
     dx2 = dx * dx
     resid[0] = p[0]
     resid[n - 1] = p[n - 1]
@@ -128,7 +126,8 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
         resid[i] = r
     resid[n] = theta[0] - 1.0
     resid[2 * n - 1] = theta[n - 1] - 1.0
-    resid[2 * n] = (dx * psum - w) / w
+    # the load's sum apart: a running sum kept the loop above from vectorising (distributive_krylov.total)
+    resid[2 * n] = (dx * total(p) - w) / w
     return rho, drho, eta, dln, etas, f, fh, fp, contact, m, op, dop, resid, da, db, gap
 
 
