@@ -11,8 +11,8 @@ CPU seconds, ms a step and the part inside the step kernel (distributive.fb_newt
 GMRES iterations a step, the ratios to the targets, and the same along the engagement in 14 bins of s.
 Short windows started from a steady state (bench ehl_distributive) take fewer Newton iterations than
 the developed transient film of a whole engagement; this is the figure the target is about.
-Writes docs/results/rough_engagement_<f>hz_rq<rq>[_<override>].png (Newton iterations and ms a step
-along s)."""
+Writes docs/results/rough_engagement_<f>hz_rq<rq>[_<override>...].png (Newton iterations and ms a step
+along s; overrides named as bench rough_point names them)."""
 from __future__ import annotations
 
 import os
@@ -129,9 +129,9 @@ def main():
         m = idx == b
         if m.any():
             print(f"    {edges[b]:.3f}-{edges[b + 1]:.3f}  {m.sum():5d}  {its[1:][m].mean():10.2f}  {per[1:][m].mean() * 1e3:7.2f}")
-    tag = "".join("_" + kv.split("=")[0].split(".")[-1].replace("_m", "").replace("max_", "") +
-                  kv.split("=")[1] for kv in sets)
-    path = OUT / f"rough_engagement_{f_hz:g}hz_rq{rq_um:g}{tag}.png"
+    # named as bench rough_point names its files (ehl.max_dx_m=5e-7: _dx0.5)
+    tags = [f"dx{float(v) * 1e6:g}" if k == "ehl.max_dx_m" else f"{k.split('.')[-1]}{v}" for k, v in overrides.items()]
+    path = OUT / ("_".join([f"rough_engagement_{f_hz:g}hz_rq{rq_um:g}", *tags]) + ".png")
     plot(res, per[1:] * 1e3, path, f"rough engagement {f_hz:g} Hz, Rq {rq_um:g} um, N {res.grid_points}: "
                                    f"{nit:.2f} Newton iterations, {ms:.2f} ms a step")
     print(f"  plot: {path}")
