@@ -28,10 +28,10 @@ def kernel_spectrum(kern: np.ndarray, nfft: int) -> np.ndarray:
 # Reductions in eight partial sums. numba keeps floating-point additions in program order, so a
 # plain `s += a[l] * b[l]` loop is one chain of dependent additions (about 4 cycles each) and keeps
 # the loop around it from vectorising; eight chains run side by side. The sums differ from the
-# sequential ones by round-off only. Measured: GMRES's Gram-Schmidt was the largest part of a
-# Krylov iteration at N 1024 (docs/performance.md).
+# sequential ones by round-off only; the step kernel gained 1.08x (docs/performance.md). Inlined:
+# as calls they kept only a third of the gain.
 
-@nb.njit(cache=True, inline="always")   # inlined: as a call it kept a third of the gain
+@nb.njit(cache=True, inline="always")
 def dot(a, b, m):
     """sum of a[l] b[l] over l < m."""
     s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
@@ -50,7 +50,7 @@ def dot(a, b, m):
     return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
 
-@nb.njit(cache=True, inline="always")   # inlined: as a call it kept a third of the gain
+@nb.njit(cache=True, inline="always")
 def total(a):
     """sum of a."""
     m = a.shape[0]
@@ -70,7 +70,7 @@ def total(a):
     return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
 
-@nb.njit(cache=True, inline="always")   # inlined: as a call it kept a third of the gain
+@nb.njit(cache=True, inline="always")
 def scaled_norm(r, s):
     """|r * s| (Euclidean) without a temporary array."""
     m = r.shape[0]
