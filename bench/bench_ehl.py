@@ -10,7 +10,8 @@
    cost and the extrapolated cost of the full engagement; cm, Fs there vs smooth;
 4. grid and time-step convergence (smooth engagement: N vs 2N, dt vs dt/2), relative changes of
    h_min, Fs and cm;
-5. where the time goes (cProfile of the rough window).
+5. where the time goes (cProfile of the rough window; not with --full-rough, whose per-step figure
+   would carry the profiler's overhead).
 """
 from __future__ import annotations
 
@@ -107,10 +108,14 @@ def main(argv=None):
         kin_r = ehl.example_kinematics(a.frequency, window=(s_pitch - ds / 2, s_pitch + ds / 2), points=21)
         label = f"window s = {s_pitch - ds / 2:.4f} .. {s_pitch + ds / 2:.4f} around the pitch point"
     print(f"3. rough engagement, Rq = 0.66 um, 90 C ({label})")
-    prof = cProfile.Profile()
-    prof.enable()
+    # the window runs under the profiler (section 5); the full engagement does not, so that its per-step
+    # figure is the solver's (python -m bench rough_engagement gives the same with the kernel's share)
+    prof = None if a.full_rough else cProfile.Profile()
+    if prof is not None:
+        prof.enable()
     rough = ehl.solve_engagement(kin_r, lub, rough_cfg, gear, opts)
-    prof.disable()
+    if prof is not None:
+        prof.disable()
     summary("   rough", rough, t_fft)
     if rough.notes:
         print("    note:", "; ".join(rough.notes))
@@ -142,6 +147,9 @@ def main(argv=None):
             print(f"    {name:24s} max change / max value: N {base_n}->{2 * base_n}: {dn * 100:.3f} %, "
                   f"dt -> dt/2: {dtt * 100:.3f} %")
 
+    if prof is None:
+        print("5. profile: left out with --full-rough (run the window for it)")
+        return
     print("5. profile of the rough run (cumulative time, top entries):")
     s = io.StringIO()
     pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(8)
