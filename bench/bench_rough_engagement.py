@@ -29,33 +29,19 @@ from tribodyn.core import ehl  # noqa: E402
 from tribodyn.core.config import Roughness, load_config, parse_override  # noqa: E402
 from tribodyn.core.ehl import distributive as ehl_distributive  # noqa: E402
 
+from bench.bench_ehl_distributive import _Counter  # noqa: E402  (the kernel's CPU and iterations)
+
 OUT = Path(__file__).resolve().parent.parent / "docs" / "results"
 TARGET_MS, TARGET_NEWTON = 4.0, 4.0      # issue 25, N 1024
 BINS = 14
-
-
-class _KernelClock:
-    """CPU time and iterations of each call of the distributive step kernel (wraps it)."""
-
-    def __init__(self):
-        self.kernel = ehl_distributive.fb_newton_krylov
-        self.cpu = self.newton = self.gmres = 0.0
-
-    def __call__(self, *args):
-        t = time.process_time()
-        out = self.kernel(*args)
-        self.cpu += time.process_time() - t
-        self.newton += out[4]
-        self.gmres += out[8]
-        return out
 
 
 def solve(f_hz: float, rq_um: float, overrides: dict):
     """(result, CPU s a step (array), kernel CPU s a step (array), GMRES iterations in all)."""
     cfg = load_config(None, {"operating.mesh_frequency_hz": f_hz, **overrides})
     kin = ehl.example_kinematics(f_hz)
-    clock = _KernelClock()
-    stamps, kstamps = [], []
+    clock = _Counter()               # counts the kernel's CPU once its stamps start (the first step left out)
+    stamps, kstamps = clock.stamps, []
 
     def progress(k, n):
         stamps.append(time.process_time())
