@@ -3,12 +3,14 @@
 
     python -m bench rough_engagement
     TRIBODYN_BENCH_FREQUENCY=1700 TRIBODYN_BENCH_RQ=0.3 TRIBODYN_BENCH_SET=ehl.max_dx_m=5e-7 python -m bench rough_engagement
+    TRIBODYN_BENCH_SET=ehl.contact_open_width=2,ehl.max_dx_m=5e-7 python -m bench rough_engagement
 
 One engagement of the paper's pair on its quasi-static kinematics (ehl.example_kinematics, the first
 feedback of a coupled point), rough surfaces of Rq TRIBODYN_BENCH_RQ [um] (default 0.66), the
 config's EHL options with any TRIBODYN_BENCH_SET overrides, one thread, no profiler. Printed: steps,
 CPU seconds, ms a step and the part inside the step kernel (distributive.fb_newton_krylov), Newton and
-GMRES iterations a step, the ratios to the targets, and the same along the engagement in 14 bins of s.
+GMRES iterations a step, the ratios to the targets, the outputs' rms and extremes (Fs, cm, asperity load
+fraction, h_min), and the iterations and times along the engagement in 14 bins of s.
 Short windows started from a steady state (bench ehl_distributive) take fewer Newton iterations than
 the developed transient film of a whole engagement; this is the figure the target is about.
 Writes docs/results/rough_engagement_<f>hz_rq<rq>[_<override>...].png (Newton iterations and ms a step
@@ -105,6 +107,12 @@ def main():
     print(f"  {nit:.2f} Newton iterations a step: {nit / TARGET_NEWTON:.2f}x the target {TARGET_NEWTON:g}; "
           f"{gmres / max(its.sum(), 1):.1f} GMRES iterations a Newton iteration; "
           f"{1e3 * kcpu / max(its[1:].sum(), 1):.3f} ms of kernel a Newton iteration")
+    # the outputs, for comparing discretisations (grid, time step, contact open width) at a glance
+    on = res.in_contact
+    fs, cm, asp = res.sliding_friction_n[on], res.mesh_damping_ns_per_m[on], res.asperity_load_fraction[on]
+    rms = lambda v: float(np.sqrt(np.mean(v * v)))  # noqa: E731
+    print(f"  Fs rms {rms(fs):.4g} N, max |Fs| {np.abs(fs).max():.4g} N; cm rms {rms(cm):.4g} N s/m; asperity load "
+          f"fraction mean {asp.mean():.3g}, max {asp.max():.3g}; h_min mean {np.nanmean(res.h_min_m[on]) * 1e9:.3g} nm")
     if res.notes:
         print("  notes:", "; ".join(res.notes))
     s = res.engagement_position[1:]

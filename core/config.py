@@ -300,6 +300,10 @@ class EHLOptions:
     # closed to h_c, one semismooth system), "active_set" (Reynolds cavitation condition, Hu & Zhu's
     # reduced equation in contacts), "auto": fischer_burmeister for rough surfaces, active_set smooth
     complementarity: str = "auto"
+    # Fischer-Burmeister: a face passes pressure flow in proportion to the openness of its nodes, a
+    # smoothstep from 0 at the contact film h_c to 1 at (1 + w) h_c; w in contact films (docs/ehl.md,
+    # "Cavitation and asperity contact": rough Fs and the asperity load depend on it at the default grid)
+    contact_open_width: float = 1.0
 
     def __post_init__(self):
         check_int("ehl.grid_points", self.grid_points, 64, EHL_GRID_POINTS_MAX)
@@ -309,6 +313,7 @@ class EHLOptions:
         check_range("ehl.rough_cells_per_step", self.rough_cells_per_step, 0.25, 8.0)
         check_choice("ehl.linear_solver", self.linear_solver, ("auto", "dense", "krylov", "reuse", "distributive"))
         check_choice("ehl.complementarity", self.complementarity, ("auto", "active_set", "fischer_burmeister"))
+        check_range("ehl.contact_open_width", self.contact_open_width, 0.1, 10.0)
 
 
 @dataclass(frozen=True)

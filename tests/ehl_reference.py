@@ -32,7 +32,7 @@ def dense_jacobian(ap, ah, grid, w: float, p_scale: float, h_scale: float) -> np
 def fb_system_reference(S, p, h0, theta, st: fd.Step):
     """_fb_system by the numpy field functions (the reference the kernel is tested against)."""
     grid, dx, ps = S.grid, S.grid.dx, S.p_scale
-    F = fd.fields(p, h0, st, grid, S.lb, None, theta)
+    F = fd.fields(p, h0, st, grid, S.lb, None, theta, S.open_width)
     R = fd.residual(p, F, st, dx)
     R[0], R[-1] = p[0], p[-1]
     a_p = p / ps

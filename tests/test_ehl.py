@@ -5,6 +5,7 @@ cases live in bench/bench_ehl.py. Every tolerance is stated with its reason next
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -569,7 +570,12 @@ def test_fused_field_kernel_equals_the_numpy_reference():
     p = seen["p"].copy()
     p[rng.choice(n, 5, replace=False)] = -1e-3 * S.p_scale
     th = np.minimum(seen["theta"], 1.0) - 0.05 * rng.random(n)
-    for h0 in (seen["h0"], seen["h0"] - 2e-8):      # the second closes more gaps to the contact film
+    # the second closes more gaps to the contact film; the third widens the faces' openness band
+    # (ehl.contact_open_width), which both must take from the solver
+    opens = []
+    for h0, width in ((seen["h0"], S.open_width), (seen["h0"] - 2e-8, S.open_width), (seen["h0"], 2.5)):
+        S = copy.copy(seen["solver"])
+        S.open_width = width
         F, r, da, db, gap = fbm.fb_system(S, p, h0, th, st)
         Fr, rr, dar, dbr, gapr = fb_system_reference(S, p, h0, th, st)
         assert np.count_nonzero(Fr.contact) > 0 and np.count_nonzero(th < 1.0) > n // 10
@@ -585,6 +591,12 @@ def test_fused_field_kernel_equals_the_numpy_reference():
         ref = (*fd.bands(p, Fr, st, S.grid.dx, ends), *fd.theta_bands(Fr, st, S.grid.dx))
         for a, b, name in zip(fbm.fb_bands(S, p, F, st), ref, ("ap", "ah", "tsub", "tdiag")):
             assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b)), name
+        # the openness is 0 at h_c and 1 from (1 + width) h_c
+        hc = ehl.CONTACT_FILM_M
+        assert np.all(F.open[F.h >= (1 + width) * hc] == 1.0) and np.all(F.open[F.h <= hc] == 0.0)
+        opens.append(F.open)
+    # the wider band closes faces the default leaves open
+    assert np.count_nonzero(opens[2] < opens[0]) > 0 and np.all(opens[2] <= opens[0])
 
 
 def test_gap_predictor_closes_the_moved_roughness_and_keeps_the_solution():
@@ -1123,6 +1135,8 @@ def test_rough_cells_per_step_scales_the_rule_time_step():
     assert np.array_equal(kept.time_s, two.time_s) and any("kept" in n for n in kept.notes)
     with pytest.raises(InputError, match="ehl.rough_cells_per_step"):
         EHLOptions(rough_cells_per_step=16.0)
+    with pytest.raises(InputError, match=r"ehl.contact_open_width.*0.1.*10"):
+        EHLOptions(contact_open_width=0.0)
 
 
 def test_a_rough_engagement_on_a_grid_coarser_than_the_converged_dx_says_so():

@@ -26,9 +26,9 @@ HC = fbm.GAP_SCALE * ehl.CONTACT_FILM_M
 
 
 def rough_window(linear_solver, rq_m=0.66e-6, window=(0.86, 0.875), grid_points=256, max_dx_m=3e-6,
-                 step_solver=StepSolver):
+                 step_solver=StepSolver, **options):
     kin = ehl.example_kinematics(3000.0, window=window, points=11)
-    opts = EHLOptions(grid_points=grid_points, max_dx_m=max_dx_m, linear_solver=linear_solver)
+    opts = EHLOptions(grid_points=grid_points, max_dx_m=max_dx_m, linear_solver=linear_solver, **options)
     return ehl.solve_engagement(kin, LUB90, Roughness.from_rq(rq_m), GEAR, opts, keep_states=True,
                                 step_solver=step_solver)
 
@@ -273,6 +273,23 @@ def test_distributive_solver_gives_the_dense_engagement(rq_m, window):
         den = np.maximum(np.maximum(np.abs(b), 1e-3 * np.abs(b).max()), 1e-300)
         assert np.max(np.abs(a - b) / den) <= 1e-4, name
     assert np.max(new.load_balance_error[on]) < TUNING.tol_load
+
+
+def test_contact_open_width_is_part_of_the_equations_every_solver_solves():
+    # ehl.contact_open_width (the faces' openness band, 0 at h_c to 1 at (1 + w) h_c) changes the
+    # discrete equations, not how they are solved: the dense and the distributive step reach the same
+    # roots with w = 2.5 (1e-5 p_H, as above), and those are not the default band's roots
+    ref = rough_window("dense", contact_open_width=2.5)
+    new = rough_window("distributive", contact_open_width=2.5)
+    base = rough_window("distributive")
+    on = ref.in_contact
+    ph = np.max(ref.p_max_pa)
+    gap = lambda a, b: np.abs(a.states.p_pa[on].astype(float) - b.states.p_pa[on].astype(float)).max() / ph  # noqa: E731
+    assert not np.any(ref.step_splits) and not np.any(new.step_splits)
+    assert gap(new, ref) <= 1e-5
+    # and the band reaches the outputs (pressures and friction)
+    assert gap(base, ref) > 1e-3
+    assert np.max(np.abs(base.sliding_friction_n[on] - ref.sliding_friction_n[on])) > 1e-3 * np.abs(ref.sliding_friction_n).max()
 
 
 def test_distributive_on_a_smooth_engagement_keeps_the_active_set_choice():

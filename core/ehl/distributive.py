@@ -36,7 +36,7 @@ from ..errors import ConvergenceError
 from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution,
                                   distribution_weights, film, gmres, preconditioner_band, row_scales,
                                   scaled_norm, workspace)
-from .fields import CONTACT_FILM_M, OPEN_WIDTH
+from .fields import CONTACT_FILM_M
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
 
 GMRES_MAX = 60       # Krylov vectors a cycle ...
@@ -201,7 +201,7 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int, globalisation=No
     ok, p, theta, h0, its, mx, eload, n_sys, n_gm, n_fail = fb_newton_krylov(
         np.ascontiguousarray(p, dtype=float), float(h0), np.ascontiguousarray(theta, dtype=float), grid.kern, spec,
         int(grid.nfft), parabola, np.ascontiguousarray(st.rough, dtype=float), m_old, float(st.inv_dt), st.ur, st.us,
-        grid.dx, st.w, S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, OPEN_WIDTH, tu.max_step,
+        grid.dx, st.w, S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, S.open_width, tu.max_step,
         tu.tol_dp, tu.tol_load, int(line_search), tu.fb_nonmonotone, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0,
         lb.tau0, tu.fb_project_contact_fill, tu.fb_project_fill_bound, tu.distributive_band,
         int(monotone_from), float(rtol_max), tu.distributive_error_estimate, work, bool(stop_on_linear_failure))

@@ -259,7 +259,7 @@ class _Engagement:
         snap_p, snap_h = [], []
         ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), self.ep))
         solver = step_solver(grid, self.lb, ph_ref, self.amax * self.amax / float(REQ.max()), self.options.linear_solver,
-                            self.complementarity, tu)
+                            self.complementarity, tu, open_width=self.options.contact_open_width)
         p = None
         h0 = 0.0
         m_prev = m_prev2 = None

@@ -14,7 +14,8 @@ from .grid import Grid
 
 CONTACT_FILM_M = 5.0e-9          # film below which a node is an asperity contact (reduced Reynolds)
 # Fischer-Burmeister: a face passes pressure flow in proportion to the openness of its nodes, 0 at
-# h_c, 1 from (1 + OPEN_WIDTH) h_c (a narrower band made Newton split most steps of rough windows)
+# h_c, 1 from (1 + open width) h_c; the default open width (ehl.contact_open_width; a narrower band
+# made Newton split most steps of rough windows)
 OPEN_WIDTH = 1.0
 
 @dataclass
@@ -76,10 +77,12 @@ def film(p, h0, st: Step, grid: Grid) -> np.ndarray:
     return h0 + x * x / (2.0 * st.req) + grid.deflect(p) - st.rough
 
 
-def fields(p, h0, st: Step, grid: Grid, lb: Lub, cav: np.ndarray | None, theta: np.ndarray | None = None) -> Fields:
+def fields(p, h0, st: Step, grid: Grid, lb: Lub, cav: np.ndarray | None, theta: np.ndarray | None = None,
+           open_width: float = OPEN_WIDTH) -> Fields:
     """Film, lubricant properties, flow coefficient and their derivatives for pressure p; cav is the
     cavitated set used for the mass carried through cavitation (active set), or theta the fill
-    fraction of every node (complementarity "fischer_burmeister": mass rho theta h)."""
+    fraction of every node (complementarity "fischer_burmeister": mass rho theta h, the faces' openness
+    reaching 1 at (1 + open_width) h_c)."""
     F = Fields()
     h = film(p, h0, st, grid)
     # lubricant properties at p >= 0 (lb clips); a Fischer-Burmeister iterate may be slightly negative,
@@ -117,10 +120,10 @@ def fields(p, h0, st: Step, grid: Grid, lb: Lub, cav: np.ndarray | None, theta: 
         F.m = rho * theta * hp
         F.carry = F.m
         F.cav = np.zeros(p.shape[0], dtype=bool)
-        # openness of the gap: 0 at the contact film, 1 from (1 + OPEN_WIDTH) h_c on (smoothstep); a
+        # openness of the gap: 0 at the contact film, 1 from (1 + open_width) h_c on (smoothstep); a
         # face conducts pressure flow in proportion to the openness of both its nodes, so that a closed
         # asperity contact does not pass lubricant through itself (the arithmetic face mean alone would)
-        F.open, F.dopen = smoothstep(h, OPEN_WIDTH * CONTACT_FILM_M)
+        F.open, F.dopen = smoothstep(h, open_width * CONTACT_FILM_M)
     return F
 
 

@@ -10,7 +10,7 @@ from ..errors import ConvergenceError
 from . import distributive
 from . import kernels as kern
 from . import kernels_dense as kd
-from .fields import CONTACT_FILM_M, OPEN_WIDTH, Fields, Step, film, theta_apply, transport
+from .fields import CONTACT_FILM_M, Fields, Step, film, theta_apply, transport
 from .gmres import FBSystem
 from .grid import DENSE_DEFLECTION_MAX_N
 
@@ -27,7 +27,7 @@ def fb_system(S, p, h0, theta, st: Step):
     m_old = st.m_old if st.inv_dt else h
     (rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, op, dop, resid, da, db, gap) = kern.fb_fields(
         p, h, theta, m_old, float(st.inv_dt), st.ur, st.us, grid.dx, st.w, S.p_scale, CONTACT_FILM_M,
-        GAP_SCALE, OPEN_WIDTH, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0)
+        GAP_SCALE, S.open_width, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0)
     F = Fields()
     F.h, F.rho, F.drho, F.eta, F.dlneta, F.etas, F.contact = h, rho, drho, eta, dlneta, etas, contact
     F.f, F.fh, F.fp, F.m, F.carry, F.theta, F.open, F.dopen = f, fh, fp, m, m, theta, op, dop
@@ -275,7 +275,7 @@ def fb_newton_kernel(S, p, h0, theta, st: Step, where: str, max_iter: int):
         ok, p, theta, h0, its, mx, eload, n_sys = kd.fb_newton_dense(
             np.ascontiguousarray(p, dtype=float), float(h0), np.ascontiguousarray(theta, dtype=float),
             grid.dense, grid.kern, parabola, st.rough, m_old, float(st.inv_dt), st.ur, st.us, grid.dx, st.w,
-            S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, OPEN_WIDTH,
+            S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, S.open_width,
             tu.fb_eliminate_b1, tu.max_step, tu.tol_dp, tu.tol_load, tu.fb_line_search, tu.fb_nonmonotone,
             lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0, tu.fb_project_contact_fill, tu.fb_project_fill_bound)
     except np.linalg.LinAlgError:            # a singular Newton matrix: this start fails (splits follow)

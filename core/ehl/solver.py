@@ -3,7 +3,7 @@ chosen from one table, and the counters the results report."""
 from __future__ import annotations
 
 from .active_set import solve_active_set
-from .fields import Lub, Step
+from .fields import OPEN_WIDTH, Lub, Step
 from .fischer_burmeister import solve_fb
 from .grid import Grid
 from .linear_dense import DenseLU
@@ -39,8 +39,10 @@ class StepSolver:
     factorisation, the warm-start budget) and the counts an engagement reports."""
 
     def __init__(self, grid: Grid, lb: Lub, p_scale: float, h_scale: float, linear_solver: str = "auto",
-                 complementarity: str = "active_set", tuning: EHLTuning = DEFAULT_TUNING):
+                 complementarity: str = "active_set", tuning: EHLTuning = DEFAULT_TUNING,
+                 open_width: float = OPEN_WIDTH):
         self.grid, self.lb, self.tuning = grid, lb, tuning
+        self.open_width = open_width     # Fischer-Burmeister faces: openness 1 from (1 + open_width) h_c
         self.p_scale, self.h_scale = p_scale, h_scale
         self.complementarity = complementarity
         self.linear_solver = choose_linear_solver(linear_solver, grid.n, complementarity, tuning)
