@@ -142,11 +142,13 @@ def test_fft_length_is_a_5_smooth_embedding_length():
 
 
 @pytest.mark.parametrize("tau", [1.0, 0.1, 0.0])
-def test_band_lu_with_threshold_pivoting_solves_its_band(tau):
+@pytest.mark.parametrize("kl, m", [(4, 300), (9, 300), (9, 15)])
+def test_band_lu_with_threshold_pivoting_solves_its_band(tau, kl, m):
     # a band with weak diagonals in places (where partial pivoting exchanges rows): every threshold
-    # solves A x = b to round-off; no exchange leaves U's upper bandwidth at ku (the solve's reach)
+    # solves A x = b to round-off; no exchange leaves U's upper bandwidth at ku (the solve's reach).
+    # kl = 9 is the default preconditioner's (band_solve_tops keeps its chain in registers), m = 15
+    # below that solve's smallest size
     rng = np.random.default_rng(7)
-    m, kl = 300, 4
     kv = 2 * kl
     A = np.zeros((m, m))
     for d in range(-kl, kl + 1):
@@ -169,6 +171,17 @@ def test_band_lu_with_threshold_pivoting_solves_its_band(tau):
     dk.band_solve(AB, m, kl, kl, ipiv, x, reach)
     ref = np.linalg.solve(A, b)
     assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+    # U's columns from their tops (band_fill_tops): the same operations on the nonzero entries, so
+    # the same solution bit for bit, and no column's top above its reach
+    top = np.empty(m, np.int64)
+    dk.band_fill_tops(m, kl, kl, ipiv, top)
+    cols = np.arange(m)
+    assert np.all(top >= np.maximum(cols - reach, 0)) and np.all(top <= np.maximum(cols - kl, 0))
+    if tau == 1.0 and m == 300:
+        assert np.any(top < np.maximum(cols - kl, 0))     # fill above the band, skipped nowhere it is
+    y = b.copy()
+    dk.band_solve_tops(AB, m, kl, kl, ipiv, top, y)
+    assert np.array_equal(x, y)
 
 
 def test_matrix_free_operator_is_the_dense_jacobian_product(newton_state):
@@ -231,14 +244,15 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     M[:me, me] = P["c"][idx]
     M[me, :me] = P["row"][idx]
     AB = P["AB"].copy()
-    ipiv = np.empty(me, np.int64)
+    ipiv, top = np.empty(me, np.int64), np.empty(me, np.int64)
     reach = dk.band_factor(AB, me, kl, kl, ipiv, dist.PIVOT_THRESHOLD)
     assert kl <= reach <= 2 * kl
+    dk.band_fill_tops(me, kl, kl, ipiv, top)
     u = P["c"].copy()
-    dk.band_solve(AB, me, kl, kl, ipiv, u, reach)
+    dk.band_solve_tops(AB, me, kl, kl, ipiv, top, u)
     v = np.random.default_rng(4).standard_normal(me + 1)
     out = np.empty(me + 1)
-    dk.precondition(v, G, P["pos"], P["cl"], P["cr"], AB, kl, ipiv, reach, u, P["row"], float(P["row"] @ u), out)
+    dk.precondition(v, G, P["pos"], P["cl"], P["cr"], AB, kl, ipiv, top, u, P["row"], float(P["row"] @ u), out)
     ref = distribution_matrix(s, P["elig"]) @ np.linalg.solve(M, v)
     assert np.max(np.abs(out - ref)) <= 1e-8 * np.max(np.abs(ref))
     # GMRES preconditioned by it solves the scaled Newton system to its tolerance
@@ -248,7 +262,7 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     nfft = S.grid.nfft
     its, ok = dk.gmres(b, x, 1e-10, dist.GMRES_MAX, dist.GMRES_CYCLES, G, s["ap"], s["ah"], s["tsub"], s["tdiag"],
                          s["a1"], s["b1"], s["da"], s["db"], S.p_scale, S.h_scale, P["hc"], P["dxw"],
-                         dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["cl"], P["cr"], AB, kl, ipiv, reach, u,
+                         dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["cl"], P["cr"], AB, kl, ipiv, top, u,
                          P["row"], float(P["row"] @ u), *dk.workspace(S.grid.n, dist.GMRES_MAX, TUNING.distributive_band)[:3])
     assert ok and 0 < its
     assert np.linalg.norm(J @ x - b) <= 1.01e-10 * np.linalg.norm(b)

@@ -9,11 +9,11 @@ import rocket_fft  # noqa: F401  (registers numpy.fft / scipy.fft for numba)
 
 
 def workspace(n: int, maxit: int, band_q: int):
-    """(V, Z, H, AB, ipiv): the step kernel's arrays for a grid of n nodes (m <= 2 n + 1 unknowns),
-    allocated once a solver instead of once a Newton step."""
+    """(V, Z, H, AB, ipiv, top): the step kernel's arrays for a grid of n nodes (m <= 2 n + 1
+    unknowns), allocated once a solver instead of once a Newton step."""
     kl = 2 * band_q + 1
     return (np.empty((maxit + 1, 2 * n + 1)), np.empty((maxit, 2 * n + 1)), np.zeros((maxit + 1, maxit)),
-            np.empty((2 * n, 3 * kl + 1)), np.empty(2 * n, np.int64))
+            np.empty((2 * n, 3 * kl + 1)), np.empty(2 * n, np.int64), np.empty(2 * n, np.int64))
 
 
 def kernel_spectrum(kern: np.ndarray, nfft: int) -> np.ndarray:
@@ -189,6 +189,135 @@ def band_solve(AB, m, kl, ku, ipiv, b, reach):
         bj = b[j] * AB[j, kv]
         b[j] = bj
         i0 = max(0, j - reach)
+        cnt = j - i0
+        uj = AB[j, kv - cnt:kv]
+        seg = b[i0:j]
+        for r in range(cnt):
+            seg[r] -= uj[r] * bj
+
+
+@nb.njit(cache=True)
+def band_fill_tops(m, kl, ku, ipiv, top):
+    """top[c]: the first row of U's column c after band_factor's row exchanges ipiv (c - ku without
+    fill). An exchange at column j brings row j's entries of columns j .. ju into U (ju as in
+    band_factor), so it is the top of those columns; later eliminations fill only below it."""
+    for c in range(m):
+        top[c] = c - ku if c > ku else 0
+    ju = 0
+    for j in range(m):
+        jp = ipiv[j] - j
+        ju = max(ju, min(j + ku + jp, m - 1))
+        if jp != 0:
+            for c in range(j, ju + 1):
+                if j < top[c]:
+                    top[c] = j
+
+
+@nb.njit(cache=True)
+def band_solve_tops(AB, m, kl, ku, ipiv, top, b):
+    """band_solve with each column of U only from its top row (band_fill_tops) instead of the widest
+    column's reach: the same operations on the nonzero entries, so the same result bit for bit.
+    For kl = ku = 9 (the default preconditioner, half-width 4) the next nine entries of each
+    substitution's chain stay in registers: each column then waits on one multiply-subtract instead
+    of a store and a load (captured factors: 16 -> 7 us a solve at N 1024). Row exchanges (a few a
+    factor) and U's fill above its band go through memory, off the chain."""
+    if kl != 9 or ku != 9 or m < 20:
+        _band_solve_tops_any(AB, m, kl, ku, ipiv, top, b)
+        return
+    kv = 18
+    # forward: L (unit diagonal), multipliers AB[j, kv + 1 : kv + 10]; b[j + 1 .. j + 9] in w0 .. w8
+    bj = b[0]
+    w0, w1, w2, w3, w4, w5, w6, w7, w8 = b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9]
+    for j in range(m - 10):
+        l = ipiv[j]
+        if l != j:
+            b[j] = bj
+            b[j + 1], b[j + 2], b[j + 3], b[j + 4], b[j + 5] = w0, w1, w2, w3, w4
+            b[j + 6], b[j + 7], b[j + 8], b[j + 9] = w5, w6, w7, w8
+            t = b[l]
+            b[l] = b[j]
+            b[j] = t
+            bj = b[j]
+            w0, w1, w2, w3, w4 = b[j + 1], b[j + 2], b[j + 3], b[j + 4], b[j + 5]
+            w5, w6, w7, w8 = b[j + 6], b[j + 7], b[j + 8], b[j + 9]
+        c = AB[j]
+        b[j] = bj
+        bn = w0 - c[kv + 1] * bj
+        w0 = w1 - c[kv + 2] * bj
+        w1 = w2 - c[kv + 3] * bj
+        w2 = w3 - c[kv + 4] * bj
+        w3 = w4 - c[kv + 5] * bj
+        w4 = w5 - c[kv + 6] * bj
+        w5 = w6 - c[kv + 7] * bj
+        w6 = w7 - c[kv + 8] * bj
+        w7 = w8 - c[kv + 9] * bj
+        w8 = b[j + 10]
+        bj = bn
+    j0 = m - 10
+    b[j0] = bj
+    b[j0 + 1], b[j0 + 2], b[j0 + 3], b[j0 + 4], b[j0 + 5] = w0, w1, w2, w3, w4
+    b[j0 + 6], b[j0 + 7], b[j0 + 8], b[j0 + 9] = w5, w6, w7, w8
+    for j in range(j0, m):
+        km = min(9, m - 1 - j)
+        l = ipiv[j]
+        if l != j:
+            t = b[l]
+            b[l] = b[j]
+            b[j] = t
+        bj = b[j]
+        for r in range(km):
+            b[j + 1 + r] -= AB[j, kv + 1 + r] * bj
+    # backward: U's reciprocal diagonal AB[j, kv], its column above it AB[j, kv - (j - i)] for rows
+    # i >= top[j]; b[j - 9 .. j - 1] in v0 .. v8, the fill rows below j - 9 in memory
+    bc = b[m - 1]
+    v0, v1, v2, v3, v4 = b[m - 10], b[m - 9], b[m - 8], b[m - 7], b[m - 6]
+    v5, v6, v7, v8 = b[m - 5], b[m - 4], b[m - 3], b[m - 2]
+    for j in range(m - 1, 9, -1):
+        u = AB[j]
+        bj = bc * u[kv]
+        b[j] = bj
+        for i in range(top[j], j - 9):
+            b[i] -= u[kv - j + i] * bj
+        bc = v8 - u[kv - 1] * bj
+        v8 = v7 - u[kv - 2] * bj
+        v7 = v6 - u[kv - 3] * bj
+        v6 = v5 - u[kv - 4] * bj
+        v5 = v4 - u[kv - 5] * bj
+        v4 = v3 - u[kv - 6] * bj
+        v3 = v2 - u[kv - 7] * bj
+        v2 = v1 - u[kv - 8] * bj
+        v1 = v0 - u[kv - 9] * bj
+        v0 = b[j - 10] if j >= 10 else 0.0
+    b[9] = bc
+    b[0], b[1], b[2], b[3], b[4] = v0, v1, v2, v3, v4
+    b[5], b[6], b[7], b[8] = v5, v6, v7, v8
+    for j in range(9, -1, -1):
+        bj = b[j] * AB[j, kv]
+        b[j] = bj
+        for i in range(top[j], j):
+            b[i] -= AB[j, kv - j + i] * bj
+
+
+@nb.njit(cache=True)
+def _band_solve_tops_any(AB, m, kl, ku, ipiv, top, b):
+    """band_solve_tops for any kl, ku: band_solve's loops with U's columns from their tops."""
+    kv = ku + kl
+    for j in range(m):
+        km = min(kl, m - 1 - j)
+        l = ipiv[j]
+        if l != j:
+            t = b[l]
+            b[l] = b[j]
+            b[j] = t
+        bj = b[j]
+        lj = AB[j, kv + 1:kv + 1 + km]
+        seg = b[j + 1:j + 1 + km]
+        for r in range(km):
+            seg[r] -= lj[r] * bj
+    for j in range(m - 1, -1, -1):
+        bj = b[j] * AB[j, kv]
+        b[j] = bj
+        i0 = top[j]
         cnt = j - i0
         uj = AB[j, kv - cnt:kv]
         seg = b[i0:j]
@@ -401,7 +530,7 @@ def border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos):
 
 
 @nb.njit(cache=True)
-def precondition(v, G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, out):
+def precondition(v, G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, out):
     """out = D M^-1 v, M = [B c; r^T 0] the bordered band (u = B^-1 c, row_u = r . u): the Schur
     complement of the corner gives z = (r . B^-1 f - g) / (r . u), then x = B^-1 f - z u."""
     n = pos.shape[0]
@@ -413,7 +542,7 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, out):
         work[nb.uint64(pos[i])] = v[i]
     for r in range(k):
         work[nb.uint64(pos[G[r]] + 1)] = v[n + r]
-    band_solve(AB, me, kl, kl, ipiv, work, reach)
+    band_solve_tops(AB, me, kl, kl, ipiv, top, work)
     z = (dot(row, work, me) - v[me]) / row_u
     for i in range(me):
         work[i] -= z * u[i]
@@ -444,7 +573,7 @@ def krylov_update(H, g, Z, done, m, x):
 
 @nb.njit(cache=True)
 def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
-          pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, V, Z, H):
+          pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H):
     """Right-preconditioned restarted GMRES(maxit) from x = 0 (modified Gram-Schmidt, Givens rotations).
     V (maxit + 1 rows), Z (maxit rows) of at least len(b) columns and H (maxit + 1, maxit): workspace
     (workspace(); allocated once: fresh arrays of this size cost ~70 us of page faults a call).
@@ -469,7 +598,7 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
         H[:, :] = 0.0
         done = 0
         for j in range(maxit):
-            precondition(V[j], G, pos, cl, cr, AB, kl, ipiv, reach, u, row, row_u, Z[j])
+            precondition(V[j], G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, Z[j])
             jacobian_apply(Z[j], G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w)
             for i in range(j + 1):
                 h = dot(w, V[i], m)
