@@ -146,7 +146,7 @@ def test_fft_length_is_a_5_smooth_embedding_length():
 def test_band_lu_with_threshold_pivoting_solves_its_band(tau, kl, m):
     # a band with weak diagonals in places (where partial pivoting exchanges rows): every threshold
     # solves A x = b to round-off; no exchange leaves U's upper bandwidth at ku (the solve's reach).
-    # kl = 9 is the default preconditioner's (band_solve_tops keeps its chain in registers), m = 15
+    # kl = 9 is the default preconditioner's (band_solve keeps its chains in registers), m = 15
     # below that solve's smallest size
     rng = np.random.default_rng(7)
     kv = 2 * kl
@@ -158,30 +158,29 @@ def test_band_lu_with_threshold_pivoting_solves_its_band(tau, kl, m):
     for c in range(m):
         for i in range(max(0, c - kl), min(m, c + kl + 1)):
             AB[c, kv + i - c] = A[i, c]
-    ipiv = np.empty(m, np.int64)
-    reach = dk.band_factor(AB, m, kl, kl, ipiv, tau)
+    ipiv, top = np.empty(m, np.int64), np.empty(m, np.int64)
+    reach = dk.band_factor(AB, m, kl, kl, ipiv, top, tau)
     exchanged = int(np.sum(ipiv != np.arange(m)))
     assert (reach == kl) == (exchanged == 0) and kl <= reach <= 2 * kl
     if tau == 1.0:
         assert exchanged > 0                  # the weak diagonals do make partial pivoting exchange rows
     if tau == 0.0:
         assert exchanged == 0                 # only a zero pivot would
-    b = rng.standard_normal(m)
-    x = b.copy()
-    dk.band_solve(AB, m, kl, kl, ipiv, x, reach)
-    ref = np.linalg.solve(A, b)
-    assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
-    # U's columns from their tops (band_fill_tops): the same operations on the nonzero entries, so
-    # the same solution bit for bit, and no column's top above its reach
-    top = np.empty(m, np.int64)
-    dk.band_fill_tops(m, kl, kl, ipiv, top)
+    # U's columns start at their tops: within the reach, above the band only where rows were exchanged
     cols = np.arange(m)
     assert np.all(top >= np.maximum(cols - reach, 0)) and np.all(top <= np.maximum(cols - kl, 0))
-    if tau == 1.0 and m == 300:
-        assert np.any(top < np.maximum(cols - kl, 0))     # fill above the band, skipped nowhere it is
-    y = b.copy()
-    dk.band_solve_tops(AB, m, kl, kl, ipiv, top, y)
-    assert np.array_equal(x, y)
+    early = np.any((ipiv != cols) & (cols < m - kl - 1))    # an exchange with columns of U left after it
+    assert np.any(top < np.maximum(cols - kl, 0)) == early
+    # the solve (for kl = 9 with its chains in registers) against numpy, and U's entries above the
+    # tops are zero (the solve skips them)
+    b = rng.standard_normal(m)
+    x = b.copy()
+    dk.band_solve(AB, m, kl, kl, ipiv, top, x)
+    ref = np.linalg.solve(A, b)
+    assert np.max(np.abs(x - ref)) <= 1e-10 * np.max(np.abs(ref))
+    for c in range(m):
+        above = AB[c, max(0, 2 * kl - c):2 * kl - (c - top[c])]
+        assert np.all(above == 0.0), c
 
 
 def test_matrix_free_operator_is_the_dense_jacobian_product(newton_state):
@@ -245,11 +244,10 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     M[me, :me] = P["row"][idx]
     AB = P["AB"].copy()
     ipiv, top = np.empty(me, np.int64), np.empty(me, np.int64)
-    reach = dk.band_factor(AB, me, kl, kl, ipiv, dist.PIVOT_THRESHOLD)
+    reach = dk.band_factor(AB, me, kl, kl, ipiv, top, dist.PIVOT_THRESHOLD)
     assert kl <= reach <= 2 * kl
-    dk.band_fill_tops(me, kl, kl, ipiv, top)
     u = P["c"].copy()
-    dk.band_solve_tops(AB, me, kl, kl, ipiv, top, u)
+    dk.band_solve(AB, me, kl, kl, ipiv, top, u)
     v = np.random.default_rng(4).standard_normal(me + 1)
     out = np.empty(me + 1)
     dk.precondition(v, G, P["pos"], P["cl"], P["cr"], AB, kl, ipiv, top, u, P["row"], float(P["row"] @ u), out)

@@ -26,9 +26,8 @@ Method (one numba call a time step, fb_newton_krylov):
   band rows) with threshold pivoting: rows are exchanged only where the diagonal is below
   PIVOT_THRESHOLD x the column's largest entry, which keeps U's bandwidth near ku (Duff, Erisman &
   Reid, Direct Methods for Sparse Matrices, 1986, §5.4: thresholds 0.1-0.01 keep the LU stable).
-  The solves take each column of U from its first nonzero row (band_fill_tops: fill only where a
-  row was exchanged) and, at half-width 4, keep the substitutions' chains in registers
-  (band_solve_tops).
+  The solves take each column of U from its first nonzero row (fill only where a row was
+  exchanged) and, at half-width 4, keep the substitutions' chains in registers (band_solve).
 """
 from __future__ import annotations
 
@@ -36,8 +35,8 @@ import numba as nb
 import numpy as np
 
 from ..errors import ConvergenceError
-from .distributive_krylov import (band_factor, band_fill_tops, band_rows, band_solve_tops, border, deflect,
-                                  distribution, distribution_weights, film, gmres, preconditioner_band, row_scales,
+from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution,
+                                  distribution_weights, film, gmres, preconditioner_band, row_scales,
                                   scaled_norm, workspace)
 from .fields import CONTACT_FILM_M
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
@@ -110,14 +109,11 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         me = n + k
         AB = AB_all[:me]
         preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, band_q, cl, cr, pos, Jt, W, AB)
-        ipiv = ipiv_all[:me]
-        reach = band_factor(AB, me, kl, kl, ipiv, PIVOT_THRESHOLD)
-        if reach < 0:
+        ipiv, top = ipiv_all[:me], top_all[:me]
+        if band_factor(AB, me, kl, kl, ipiv, top, PIVOT_THRESHOLD) < 0:
             return False, p, theta, h0, it, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail + 1
-        top = top_all[:me]
-        band_fill_tops(me, kl, kl, ipiv, top)
         u, row = border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos)
-        band_solve_tops(AB, me, kl, kl, ipiv, top, u)
+        band_solve(AB, me, kl, kl, ipiv, top, u)
         row_u = np.dot(row, u)
         # inexact Newton: loose while the steps are large, tight near convergence
         rtol = min(rtol_max, max(RTOL_MIN, 1e-2 * last))

@@ -119,14 +119,18 @@ def film(p, h0, parabola, rough, kf, nfft, Kp, h):
 # banded LU with threshold pivoting; row c of AB holds column c of the band: AB[c, kl + ku + i - c] = A[i, c]
 
 @nb.njit(cache=True)
-def band_factor(AB, m, kl, ku, ipiv, tau):
+def band_factor(AB, m, kl, ku, ipiv, top, tau):
     """In place LU with threshold partial pivoting: rows are exchanged only where the diagonal is
     below tau x the column's largest entry below it (tau = 1: partial pivoting, dgbtf2). U's diagonal
-    is stored as its reciprocal. Returns U's upper bandwidth, ku while no row was exchanged (the solve
-    then skips the kl fill diagonals above U's band), up to kl + ku after an exchange; -1 if singular.
+    is stored as its reciprocal; top[c] is the first row of U's column c (c - ku unless a row exchange
+    at a column j <= c brought row j's entries of columns j .. ju into U: then j; eliminations fill
+    only below it), so that the solve skips the zeros above. Returns U's upper bandwidth, ku while no
+    row was exchanged, up to kl + ku after an exchange; -1 if singular.
     The inner loops run over contiguous row slices of AB: indexed as AB[c, o + r] they paid numba's
     negative-index checks per entry and did not vectorise (2.2x slower, the same factors bit for bit)."""
     kv = ku + kl
+    for c in range(m):
+        top[c] = c - ku if c > ku else 0
     ju = 0
     reach = ku
     for j in range(m):
@@ -147,6 +151,8 @@ def band_factor(AB, m, kl, ku, ipiv, tau):
         if jp != 0:
             reach = max(reach, ku + jp)
             for c in range(j, ju + 1):
+                if j < top[c]:
+                    top[c] = j
                 cc = AB[c]
                 o = kv + j - c
                 t = cc[o]
@@ -168,61 +174,16 @@ def band_factor(AB, m, kl, ku, ipiv, tau):
 
 
 @nb.njit(cache=True)
-def band_solve(AB, m, kl, ku, ipiv, b, reach):
-    """b := A^-1 b with band_factor's factors (contiguous slices, as band_factor); reach: U's upper
-    bandwidth, as band_factor returned it. No division and no test on the back substitution's chain
-    of dependent entries (a division there and a zero test a column made the solve 1.4x slower)."""
-    kv = ku + kl
-    for j in range(m):
-        km = min(kl, m - 1 - j)
-        l = ipiv[j]
-        if l != j:
-            t = b[l]
-            b[l] = b[j]
-            b[j] = t
-        bj = b[j]
-        lj = AB[j, kv + 1:kv + 1 + km]
-        seg = b[j + 1:j + 1 + km]
-        for r in range(km):
-            seg[r] -= lj[r] * bj
-    for j in range(m - 1, -1, -1):
-        bj = b[j] * AB[j, kv]
-        b[j] = bj
-        i0 = max(0, j - reach)
-        cnt = j - i0
-        uj = AB[j, kv - cnt:kv]
-        seg = b[i0:j]
-        for r in range(cnt):
-            seg[r] -= uj[r] * bj
-
-
-@nb.njit(cache=True)
-def band_fill_tops(m, kl, ku, ipiv, top):
-    """top[c]: the first row of U's column c after band_factor's row exchanges ipiv (c - ku without
-    fill). An exchange at column j brings row j's entries of columns j .. ju into U (ju as in
-    band_factor), so it is the top of those columns; later eliminations fill only below it."""
-    for c in range(m):
-        top[c] = c - ku if c > ku else 0
-    ju = 0
-    for j in range(m):
-        jp = ipiv[j] - j
-        ju = max(ju, min(j + ku + jp, m - 1))
-        if jp != 0:
-            for c in range(j, ju + 1):
-                if j < top[c]:
-                    top[c] = j
-
-
-@nb.njit(cache=True)
-def band_solve_tops(AB, m, kl, ku, ipiv, top, b):
-    """band_solve with each column of U only from its top row (band_fill_tops) instead of the widest
-    column's reach: the same operations on the nonzero entries, so the same result bit for bit.
-    For kl = ku = 9 (the default preconditioner, half-width 4) the next nine entries of each
-    substitution's chain stay in registers: each column then waits on one multiply-subtract instead
-    of a store and a load (captured factors: 16 -> 7 us a solve at N 1024). Row exchanges (a few a
-    factor) and U's fill above its band go through memory, off the chain."""
+def band_solve(AB, m, kl, ku, ipiv, top, b):
+    """b := A^-1 b with band_factor's factors, each column of U from its top row. No division and no
+    test on the back substitution's chain of dependent entries (a division there and a zero test a
+    column made the solve 1.4x slower). For kl = ku = 9 (the distributive preconditioner, half-width
+    4) the next nine entries of each substitution's chain stay in scalars (registers): each column
+    then waits on one multiply-subtract instead of a store and a reload (16-18 -> 10-11 us a solve on
+    captured factors at N 1024, bit for bit); row exchanges (a few a factor) and U's fill above its
+    band go through memory, off the chain."""
     if kl != 9 or ku != 9 or m < 20:
-        _band_solve_tops_any(AB, m, kl, ku, ipiv, top, b)
+        _band_solve_any(AB, m, kl, ku, ipiv, top, b)
         return
     kv = 18
     # forward: L (unit diagonal), multipliers AB[j, kv + 1 : kv + 10]; b[j + 1 .. j + 9] in w0 .. w8
@@ -299,8 +260,8 @@ def band_solve_tops(AB, m, kl, ku, ipiv, top, b):
 
 
 @nb.njit(cache=True)
-def _band_solve_tops_any(AB, m, kl, ku, ipiv, top, b):
-    """band_solve_tops for any kl, ku: band_solve's loops with U's columns from their tops."""
+def _band_solve_any(AB, m, kl, ku, ipiv, top, b):
+    """band_solve for any kl, ku, over contiguous slices (as band_factor)."""
     kv = ku + kl
     for j in range(m):
         km = min(kl, m - 1 - j)
@@ -542,7 +503,7 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, out):
         work[nb.uint64(pos[i])] = v[i]
     for r in range(k):
         work[nb.uint64(pos[G[r]] + 1)] = v[n + r]
-    band_solve_tops(AB, me, kl, kl, ipiv, top, work)
+    band_solve(AB, me, kl, kl, ipiv, top, work)
     z = (dot(row, work, me) - v[me]) / row_u
     for i in range(me):
         work[i] -= z * u[i]

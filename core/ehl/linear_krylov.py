@@ -40,11 +40,11 @@ def _active_set_apply(v, ap, ah, kf, nfft, ps, hs, dxw, rs, y):
 
 
 @nb.njit(cache=True)
-def _active_set_precondition(r, AB, q, ipiv, reach, g, lg, out):
+def _active_set_precondition(r, AB, q, ipiv, top, g, lg, out):
     """out = M^-1 r: the band of the Reynolds block, the h0 column and load row by a Schur complement."""
     n = g.shape[0]
     y = r[:n].copy()
-    band_solve(AB, n, q, q, ipiv, y, reach)
+    band_solve(AB, n, q, q, ipiv, top, y)
     z = (y.sum() - r[n]) / lg
     for i in range(n):
         out[i] = y[i] - g[i] * z
@@ -69,12 +69,11 @@ def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, load_scale, dxw, res, r
     rs[n] = load_scale
     x = np.zeros(m)
     AB = np.ascontiguousarray(ab.T)          # LAPACK band storage, transposed: band_factor's layout
-    ipiv = np.empty(n, np.int64)
-    reach = band_factor(AB, n, q, q, ipiv, ACTIVE_SET_PIVOT)
-    if reach < 0:
+    ipiv, top = np.empty(n, np.int64), np.empty(n, np.int64)
+    if band_factor(AB, n, q, q, ipiv, top, ACTIVE_SET_PIVOT) < 0:
         return x, rs, 0, 1
     g = col.copy()
-    band_solve(AB, n, q, q, ipiv, g, reach)
+    band_solve(AB, n, q, q, ipiv, top, g)
     lg = g.sum()
     if lg == 0.0 or not np.isfinite(lg):
         return x, rs, 0, 1
@@ -98,7 +97,7 @@ def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, load_scale, dxw, res, r
             V[0, l] = r[l] / beta
         k_used = 0
         for k in range(maxit):
-            _active_set_precondition(V[k], AB, q, ipiv, reach, g, lg, Z[k])
+            _active_set_precondition(V[k], AB, q, ipiv, top, g, lg, Z[k])
             _active_set_apply(Z[k], ap, ah, kf, nfft, ps, hs, dxw, rs, w)
             for i in range(k + 1):
                 h[i] = 0.0
