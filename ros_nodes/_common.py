@@ -53,6 +53,11 @@ SNAPSHOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# a reader of a latched topic: the writer keeps its last message for late joiners, the reader a queue
+# of 16, so that other runs' messages arriving before the executor takes this run's own cannot evict
+# it (a depth-1 reader lost its run's solution under a stream of forged ones on a loaded machine)
+LATCHED_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=16, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64, reliability=qos_profile_sensor_data.reliability,
                         durability=qos_profile_sensor_data.durability)
 # stream_reliability:=reliable (sensor publisher and recorder): a lossless stream, paced by the

@@ -37,8 +37,8 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 
-from ._common import (RUN_TOKEN_DESCRIPTION, STREAM_QOS, TOPICS, Diagnostics, RunFilter, declare,  # noqa: E402
-                      message_class, node_main)
+from ._common import (LATCHED_QOS, LATCHED_READER_QOS, RUN_TOKEN_DESCRIPTION, STREAM_QOS, TOPICS,  # noqa: E402
+                      Diagnostics, RunFilter, declare, message_class, node_main)
 from .msgdefs import full_definition  # noqa: E402
 
 HOST = "127.0.0.1"
@@ -227,6 +227,8 @@ class FoxgloveBridge(Node):
             # best effort even when the publisher offers reliable: the bridge never paces the stream
             qos = QoSProfile(history=qos.history, depth=qos.depth, reliability=ReliabilityPolicy.BEST_EFFORT,
                              durability=qos.durability)
+        elif qos is LATCHED_QOS:
+            qos = LATCHED_READER_QOS
         ch = self.channels[topic]
         if topic == "/diagnostics" and self.residual is not None:
             handler = self._on_diagnostics

@@ -22,7 +22,7 @@ from rclpy.node import Node  # noqa: E402
 
 from tribodyn_msgs.msg import EhlSnapshot, SensorBlock, SolutionSummary  # noqa: E402
 
-from ._common import (LATCHED_QOS, RUN_TOKEN_DESCRIPTION, SNAPSHOT_QOS, Diagnostics, RunFilter, stream_qos,  # noqa: E402
+from ._common import (LATCHED_READER_QOS, RUN_TOKEN_DESCRIPTION, SNAPSHOT_QOS, Diagnostics, RunFilter, stream_qos,  # noqa: E402
                       check_solution, declare, default_path, node_main, nparray)
 from .dashboard import Dashboard  # noqa: E402
 
@@ -71,7 +71,7 @@ class RerunBridge(Node):
         self.dash = Dashboard(self.path, spawn=spawn)
         self.diag = Diagnostics(self)
         self.runs = RunFilter(self.diag, declare(self, "run_token", "", RUN_TOKEN_DESCRIPTION))
-        self.create_subscription(SolutionSummary, "solution", self.guard("solution", self.dash.solution), LATCHED_QOS)
+        self.create_subscription(SolutionSummary, "solution", self.guard("solution", self.dash.solution), LATCHED_READER_QOS)
         self.create_subscription(EhlSnapshot, "ehl_snapshot", self.guard("snapshot", self.dash.snapshot), SNAPSHOT_QOS)
         stream = stream_qos(declare(self, "stream_reliability", "best_effort", "QoS sensors is read with: "
                                     "best_effort, or reliable (lossless; matches only reliable publishers)"))

@@ -32,7 +32,7 @@ from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from tribodyn_msgs.msg import DynamicTransmissionError, SensorBlock, SolutionSummary  # noqa: E402
 
-from ._common import (CLOCK_QOS, LATCHED_QOS, RUN_TOKEN_DESCRIPTION, SENSOR_CHANNELS, SENSOR_UNITS,  # noqa: E402
+from ._common import (CLOCK_QOS, LATCHED_READER_QOS, RUN_TOKEN_DESCRIPTION, SENSOR_CHANNELS, SENSOR_UNITS,  # noqa: E402
                       Diagnostics, RunFilter, check_solution, declare, farray, nparray, stream_qos)
 from ._common import SOLUTION_SIGNALS  # noqa: E402
 from ._common import node_main  # noqa: E402
@@ -96,7 +96,7 @@ class SensorPublisher(Node):
         for w, frame in zip(self.wrench_msgs, FRAMES):
             w.header.frame_id = frame
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.create_subscription(SolutionSummary, "solution", self.on_solution, LATCHED_QOS)
+        self.create_subscription(SolutionSummary, "solution", self.on_solution, LATCHED_READER_QOS)
         self.signals = None
         self.run_id = ""
         self.converged, self.error = True, ""

@@ -137,3 +137,45 @@ def test_up_warns_of_a_suite_node_on_the_graph_but_does_not_refuse_on_it():
     graph = [("up", "/tribodyn"), ("ehl", "/tribodyn"), ("dynamics", "/other")]
     assert suite_on_graph(SimpleNamespace(get_node_names_and_namespaces=lambda: graph)) == "/tribodyn/ehl"
     assert suite_on_graph(SimpleNamespace(get_node_names_and_namespaces=lambda: graph[:1] + graph[2:])) == ""
+
+
+# publishes one run's solution then 8 of another run's before its reader is spun once, and prints
+# the run ids each reader takes: the readers of a latched topic (LATCHED_READER_QOS) against a
+# depth-1 reader
+BURST = r"""
+import json, time
+from tribodyn.ros_env import apply_loopback_env
+apply_loopback_env()
+import rclpy
+from tribodyn.ros_nodes._common import LATCHED_QOS, LATCHED_READER_QOS, init
+from tribodyn_msgs.msg import SolutionSummary
+init([])
+node = rclpy.create_node("burst", namespace="tribodyn_burst")
+pub = node.create_publisher(SolutionSummary, "solution", LATCHED_QOS)
+got = {"reader": [], "depth1": []}
+node.create_subscription(SolutionSummary, "solution", lambda m: got["reader"].append(m.run_id), LATCHED_READER_QOS)
+node.create_subscription(SolutionSummary, "solution", lambda m: got["depth1"].append(m.run_id), LATCHED_QOS)
+end = time.monotonic() + 10.0
+while time.monotonic() < end and pub.get_subscription_count() < 2:
+    time.sleep(0.05)
+for rid in ["own"] + [f"other{i}" for i in range(8)]:
+    pub.publish(SolutionSummary(run_id=rid))
+time.sleep(1.0)                          # delivered into the readers' queues, none taken yet
+end = time.monotonic() + 3.0
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(json.dumps(got), flush=True)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_latched_topic_reader_keeps_its_runs_message_under_a_burst_of_another_runs(tmp_path):
+    # the suite's readers of /tribodyn/solution (sensor publisher, rerun and foxglove bridges, up)
+    # queue 16 messages: a burst of forged ones arriving before the executor runs cannot evict the
+    # run's own, which a depth-1 reader loses (the forged-messages run above, on a loaded machine)
+    require_netns()
+    p = run([PY, "-c", BURST], ros_env(tmp_path), timeout=60)
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    assert got["reader"] == ["own"] + [f"other{i}" for i in range(8)], got
+    assert got["depth1"] == ["other7"], got

@@ -202,7 +202,7 @@ def run(args):
             elif st.name.endswith("/foxglove_bridge") and st.message.startswith("serving "):
                 say(f"  foxglove: {st.message} (layout: docs/foxglove-layout.json)")
 
-    node.create_subscription(SolutionSummary, "solution", on_solution, rc.LATCHED_QOS)
+    node.create_subscription(SolutionSummary, "solution", on_solution, rc.LATCHED_READER_QOS)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, rc.DIAG_QOS)
     t0 = time.monotonic()
     code, error = 0, ""
