@@ -179,13 +179,15 @@ def band_solve(AB, m, kl, ku, ipiv, top, b):
     test on the back substitution's chain of dependent entries (a division there and a zero test a
     column made the solve 1.4x slower). For kl = ku = 9 (the distributive preconditioner, half-width
     4) the next nine entries of each substitution's chain stay in scalars (registers): each column
-    then waits on one multiply-subtract instead of a store and a reload (16-18 -> 10-11 us a solve on
-    captured factors at N 1024, bit for bit); row exchanges (a few a factor) and U's fill above its
-    band go through memory, off the chain."""
+    then waits on one multiply-subtract instead of a store and a reload (1.5-1.6x on captured factors
+    at N 1024, bit for bit); row exchanges (10-115 a factor there) and U's fill above its band go
+    through memory, off the chain."""
+    kv = ku + kl
     if kl != 9 or ku != 9 or m < 20:
-        _band_solve_any(AB, m, kl, ku, ipiv, top, b)
+        _forward_columns(AB, m, kl, kv, ipiv, b, 0)
+        _backward_columns(AB, kv, top, b, m - 1)
         return
-    kv = 18
+    kv = 18                          # a constant for the unrolled offsets below
     # forward: L (unit diagonal), multipliers AB[j, kv + 1 : kv + 10]; b[j + 1 .. j + 9] in w0 .. w8
     bj = b[0]
     w0, w1, w2, w3, w4, w5, w6, w7, w8 = b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9]
@@ -218,16 +220,7 @@ def band_solve(AB, m, kl, ku, ipiv, top, b):
     b[j0] = bj
     b[j0 + 1], b[j0 + 2], b[j0 + 3], b[j0 + 4], b[j0 + 5] = w0, w1, w2, w3, w4
     b[j0 + 6], b[j0 + 7], b[j0 + 8], b[j0 + 9] = w5, w6, w7, w8
-    for j in range(j0, m):
-        km = min(9, m - 1 - j)
-        l = ipiv[j]
-        if l != j:
-            t = b[l]
-            b[l] = b[j]
-            b[j] = t
-        bj = b[j]
-        for r in range(km):
-            b[j + 1 + r] -= AB[j, kv + 1 + r] * bj
+    _forward_columns(AB, m, 9, kv, ipiv, b, j0)
     # backward: U's reciprocal diagonal AB[j, kv], its column above it AB[j, kv - (j - i)] for rows
     # i >= top[j]; b[j - 9 .. j - 1] in v0 .. v8, the fill rows below j - 9 in memory
     bc = b[m - 1]
@@ -252,18 +245,13 @@ def band_solve(AB, m, kl, ku, ipiv, top, b):
     b[9] = bc
     b[0], b[1], b[2], b[3], b[4] = v0, v1, v2, v3, v4
     b[5], b[6], b[7], b[8] = v5, v6, v7, v8
-    for j in range(9, -1, -1):
-        bj = b[j] * AB[j, kv]
-        b[j] = bj
-        for i in range(top[j], j):
-            b[i] -= AB[j, kv - j + i] * bj
+    _backward_columns(AB, kv, top, b, 9)
 
 
 @nb.njit(cache=True)
-def _band_solve_any(AB, m, kl, ku, ipiv, top, b):
-    """band_solve for any kl, ku, over contiguous slices (as band_factor)."""
-    kv = ku + kl
-    for j in range(m):
+def _forward_columns(AB, m, kl, kv, ipiv, b, j0):
+    """The forward substitution (unit L, row exchanges) from column j0 on, over contiguous slices."""
+    for j in range(j0, m):
         km = min(kl, m - 1 - j)
         l = ipiv[j]
         if l != j:
@@ -275,7 +263,12 @@ def _band_solve_any(AB, m, kl, ku, ipiv, top, b):
         seg = b[j + 1:j + 1 + km]
         for r in range(km):
             seg[r] -= lj[r] * bj
-    for j in range(m - 1, -1, -1):
+
+
+@nb.njit(cache=True)
+def _backward_columns(AB, kv, top, b, j1):
+    """The back substitution from column j1 down to 0, each column of U from its top row."""
+    for j in range(j1, -1, -1):
         bj = b[j] * AB[j, kv]
         b[j] = bj
         i0 = top[j]
