@@ -241,7 +241,7 @@ def band_solve(AB, m, kl, ku, ipiv, top, b):
         v3 = v2 - u[kv - 7] * bj
         v2 = v1 - u[kv - 8] * bj
         v1 = v0 - u[kv - 9] * bj
-        v0 = b[j - 10] if j >= 10 else 0.0
+        v0 = b[j - 10]                 # j >= 10 in this loop
     b[9] = bc
     b[0], b[1], b[2], b[3], b[4] = v0, v1, v2, v3, v4
     b[5], b[6], b[7], b[8] = v5, v6, v7, v8
