@@ -303,7 +303,7 @@ class EHLOptions:
     # Fischer-Burmeister: a face passes pressure flow in proportion to the openness of its nodes, a
     # smoothstep from 0 at the contact film h_c to 1 at (1 + w) h_c; w in contact films (docs/ehl.md,
     # "Cavitation and asperity contact": rough Fs and the asperity load depend on it at the default grid)
-    contact_open_width: float = 1.0
+    contact_open_width: float = 2.0
 
     def __post_init__(self):
         check_int("ehl.grid_points", self.grid_points, 64, EHL_GRID_POINTS_MAX)

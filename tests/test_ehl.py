@@ -459,31 +459,37 @@ def test_cool_oil_thickens_film_and_lowers_asperity_load(rough_runs, fb_runs):
     assert np.nanmin(cool.h_min_m) > 3 * np.nanmin(hot.h_min_m)
     # asperity interaction: the peak (asperity) pressure falls with the thicker film
     assert cool.p_max_pa.max() < 0.5 * hot.p_max_pa.max()
-    # the longer window at 90 C has asperity contacts (measured: mean load fraction 0.85 %, peak
-    # 10.7 %); at 30 C its film stays above the contact film (measured 0 %, h_min 0.30 um against 5 nm)
-    hot_fb, cool_fb = fb_runs[0.0], window_run(LUB30, 0.3e-6, window=(0.30, 0.32))
-    assert hot_fb.asperity_load_fraction.mean() > 2e-3
+    # the longer window at 90 C has asperity contacts (measured: mean load fraction 0.36 %, peak
+    # 3.2 %); at 30 C its film stays above the contact film (measured 0 %, h_min 0.36 um against 5 nm)
+    hot_fb, cool_fb = fb_runs[0.0], window_run(LUB30, 0.3e-6, window=(0.30, 0.32), load_scale=FB_LOAD_SCALE)
+    assert hot_fb.asperity_load_fraction.mean() > 1e-3
     assert cool_fb.asperity_load_fraction.mean() < 0.1 * hot_fb.asperity_load_fraction.mean()
     assert np.nanmin(cool_fb.h_min_m) > 10 * ehl.CONTACT_FILM_M
 
 
-def fb_window(scale=1.0, **kw):
+# The rough window's load over the example's at its position: asperity contacts in 10 of its 33
+# steps at the default contact open width (at 1x, 2 of 40: the wider band keeps grid-scale
+# near-contacts open)
+FB_LOAD_SCALE = 1.5
+
+
+def fb_window(scale=FB_LOAD_SCALE, **kw):
     """A longer rough window (Rq 0.3 um, 90 C) with asperity contacts."""
     return window_run(LUB90, 0.3e-6, window=(0.30, 0.32), load_scale=scale, snapshots=40, **kw)
 
 
 @pytest.fixture(scope="module")
 def fb_runs():
-    return {d: fb_window(1.0 + d) for d in (0.0, 1e-8, 1e-7)}
+    return {d: fb_window(FB_LOAD_SCALE * (1.0 + d)) for d in (0.0, 1e-8, 1e-7)}
 
 
 def test_rough_contacts_close_to_the_contact_film_and_never_interpenetrate(fb_runs):
     r = fb_runs[0.0]
     assert r.complementarity == "fischer_burmeister"           # the default for rough surfaces
-    # asperity contacts happen in this window (up to 8.4 % of the load measured) ...
+    # asperity contacts happen in this window (up to 3.2 % of the load measured) ...
     assert r.asperity_load_fraction.max() > 0.02
     # ... and every node's gap stays at or above the contact film h_c: the contact rows hold
-    # h = h_c (to the Newton tolerance, measured h_min 5.07 nm), no node is held at p = 0 with
+    # h = h_c (to the Newton tolerance, measured h_min 5.05 nm), no node is held at p = 0 with
     # closed surfaces. (The active set's reduced equation reached h = -0.19 um on this window.)
     assert np.nanmin(r.h_min_m) >= ehl.CONTACT_FILM_M * (1 - 1e-6)
     assert np.min(r.snapshot_h_m[np.isfinite(r.snapshot_h_m)]) >= ehl.CONTACT_FILM_M * (1 - 1e-6)
@@ -492,7 +498,7 @@ def test_rough_contacts_close_to_the_contact_film_and_never_interpenetrate(fb_ru
 
 def test_rough_ehl_outputs_change_in_proportion_to_the_load(fb_runs):
     # The Eq. 12 loop needs a continuous EHL map. Measured here: a 1e-8 relative load change moves
-    # Fs, cm, p_max by 6.2e-6, 7.6e-7, 1.0e-6 of their peaks (gains of 76-620) and 1e-7 by exactly
+    # Fs, cm, p_max by 1.3e-5, 7.6e-7, 8.4e-7 of their peaks (gains of 76-1308) and 1e-7 by exactly
     # 10x that. Asserted: gain below 1e4 and the ratio 10 within 20 % (a discrete switch of the
     # contact solution, as the active set had on the reduced grid, gave 4-56 % jumps for 1e-9).
     base, small_d, big_d = fb_runs[0.0], fb_runs[1e-8], fb_runs[1e-7]

@@ -14,9 +14,10 @@ from .grid import Grid
 
 CONTACT_FILM_M = 5.0e-9          # film below which a node is an asperity contact (reduced Reynolds)
 # Fischer-Burmeister: a face passes pressure flow in proportion to the openness of its nodes, 0 at
-# h_c, 1 from (1 + open width) h_c; the default open width (ehl.contact_open_width; a narrower band
-# made Newton split most steps of rough windows)
-OPEN_WIDTH = 1.0
+# h_c, 1 from (1 + open width) h_c; the default open width (ehl.contact_open_width): 1 made Newton
+# split fewer steps than narrower bands, 2 gives rough friction at dx 1 um close to dx 0.5 um's and
+# takes 11 % fewer Newton iterations (docs/ehl.md, "The contact open width")
+OPEN_WIDTH = 2.0
 
 @dataclass
 class Lub:
