@@ -129,11 +129,10 @@ def test_loop_converges_below_tolerance(request, solved, f_hz, rq_um, t_c):
 def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
     smooth = points.converged(3000.0, 0.0).summary()["cm_max_ns_per_m"]
     rough = {rq: points.converged(3000.0, rq).summary()["cm_max_ns_per_m"] for rq in (0.3, 0.66)}
-    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured: Rq 0.3 71.9,
-    # Rq 0.66 62.1 vs smooth 3.76 N s/m (19x, 17x): the films of 5-10 nm between the asperities and
-    # the contacts dominate Eq. 10c's sum of eta*/h; on this grid cm does not grow from Rq 0.3 to
-    # 0.66 (more of the load on contacts, which Eq. 10c's film sum leaves out). (The smooth value is
-    # 25x below the paper's, docs/report.) Asserted: rough at least 5x smooth, both roughnesses
+    # DESIGN §2: peak cm ~100 N s/m smooth, ~3000 N s/m at Rq 0.66 (30x). Measured: Rq 0.3 63.5,
+    # Rq 0.66 104.3 vs smooth 3.76 N s/m (17x, 28x): the films of 5-10 nm between the asperities and
+    # the contacts dominate Eq. 10c's sum of eta*/h. (The smooth value is 25x below the paper's,
+    # docs/report.) Asserted: rough at least 5x smooth, both roughnesses
     for rq, cm in rough.items():
         assert cm > 5.0 * smooth, (rq, cm, smooth)
 
@@ -141,7 +140,7 @@ def test_mesh_damping_at_3000hz_larger_for_rough_than_smooth(points):
 def test_fbx_at_1700hz_rises_with_roughness(points):
     fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.0, 0.3)]
     # DESIGN §2: Fbx rms near its 1700 Hz resonance rises with roughness. Measured: smooth 14.54 N,
-    # Rq 0.3 187.7 N (converged). Asserted: the rough one above twice the smooth one (boundary
+    # Rq 0.3 96.5 N (converged). Asserted: the rough one above twice the smooth one (boundary
     # friction at the contacts forces the transverse motion). Rq 0.66: the slow tier, below
     assert fbx[1] > 2.0 * fbx[0], fbx
 
@@ -149,14 +148,14 @@ def test_fbx_at_1700hz_rises_with_roughness(points):
 @slow
 def test_fbx_at_1700hz_rises_further_at_rq_0p66(points):
     fbx = [points.converged(1700.0, rq).summary()["fbx_rms_n"] for rq in (0.3, 0.66)]
-    # as above, one roughness further: measured Rq 0.3 187.7 N, Rq 0.66 1892 N. Asserted: twice
+    # as above, one roughness further: measured Rq 0.3 96.5 N, Rq 0.66 912 N. Asserted: twice
     assert fbx[1] > 2.0 * fbx[0], fbx
 
 
 def test_fbx_at_1700hz_lowest_at_60c_for_rq_0p3(points):
     fbx = {t: points.converged(1700.0, 0.3, t).summary()["fbx_rms_n"] for t in (30.0, 60.0, 90.0)}
     # DESIGN §2: at Rq 0.3 Fbx rms falls from 30 C to 60 C and rises again at 90 C. Measured: 30 C
-    # 193.0 N, 60 C 120.3 N, 90 C 187.7 N. Asserted: 60 C below both by 10 %
+    # 185.7 N, 60 C 78.2 N, 90 C 96.5 N. Asserted: 60 C below both by 10 %
     assert fbx[60.0] < 0.9 * fbx[30.0] and fbx[60.0] < 0.9 * fbx[90.0], fbx
 
 

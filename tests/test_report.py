@@ -261,3 +261,30 @@ def test_parallel_efficiency_leaves_out_the_points_read_from_the_cache():
     md = markdown(data, claims(data), [], "test")
     # 20 solved points x 100 s over 2 workers x 1000 s: 100 %, not the 155 % all 31 would give
     assert "2000 s of point solves (CPU, 11 read from the cache) in 1000 s on 2 workers (100%)" in md
+
+
+def test_what_was_checked_behind_a_failed_claim_quotes_the_reports_own_numbers():
+    from tribodyn.report import DISAGREEMENTS, disagreement
+    # without the data behind them the sentences are left out, never a placeholder or a stale number
+    for prefix in DISAGREEMENTS:
+        text = disagreement(prefix, {})
+        assert text and "{" not in text and "}" not in text, prefix
+    data = _data()
+    data["histories"]["3000_0.66_90"] = {**_hist(0.877), "engagement_cm": (np.array(_hist(0.877)["engagement_cm"])
+                                                                            * 25).tolist()}
+    rows = {f"{f}_{rq}_90_dx{dx * 1e6:g}": {"dx_m": dx, "grid_points": 1000, "fs_max_n": fs, "cm_max_ns_per_m": 10.0,
+                                           "fbx_rms_n": fbx, "converged": True}
+            for f, rq in (("1700", "0.3"), ("1700", "0.66"), ("3000", "0.66"))
+            for dx, fs, fbx in ((1e-6, 8.0, 12.0), (0.5e-6, 4.0, 9.0), (0.35e-6, 2.0, 6.5))}
+    data["convergence"] = {"points": [], "rows": rows}
+    # the rough peak cm 25x the smooth one; the finest rows' Fbx against the smooth sweep's at 1700 Hz (11 N)
+    cm = disagreement("cm at 3000 Hz, Rq 0.66, peak about 3000 N s/m", data)
+    assert "25x over the smooth one" in cm and "2484 against 99.4 N s/m" in cm   # the sampled peak, 99.37
+    fbx = disagreement("Fbx rms at 1700 Hz rises with roughness", data)
+    assert "at dx 0.35 um Fbx rms is 6.5 N (Rq 0.3) and 6.5 N (Rq 0.66) against 11.0 N smooth" in fbx
+    assert "below the smooth one" in fbx and "100% (Rq 0.3)" in fbx and "at Rq 0.3 um and 0.66 um the peak" in fbx
+    fr = disagreement("|Fr| << |Fs| (3000_0.66_90)", data)
+    assert "rough max|Fr| is 1.0 N" in fr and "falls to 2 N at dx 0.35 um" in fr
+    from tribodyn.report import FR_ROUGH_DX05_N
+    assert f"ratio is {FR_ROUGH_DX05_N / 4.0:.1f}" in fr           # the measured Fr over the dx 0.5 um row's Fs
+    assert "one-sample Fr spike" in disagreement("|Fr| << |Fs| (3000_0.0_90)", data)

@@ -109,7 +109,21 @@ def plan_variant(plan: Plan, grid: str = "plan", step_hz: float | None = None) -
                                temperature_step_hz=t_step)
 
 
-# What was checked behind each claim tribodyn fails (shown beside the numbers when the claim fails)
+# What was checked behind each claim tribodyn fails (shown beside the numbers when the claim fails).
+# Numbers that come from other runs than the report's name their command; the rest are read from
+# the report's data (_checked), so that they follow the solver.
+# The calibrated_cm100 preset's rough peak cm (3000 Hz, Rq 0.66 um, 90 C, the paper's resolution)
+CM100_ROUGH_CMD = ("tribodyn solve --mesh-frequency 3000 --rq 0.66 --set "
+                   "lubricant.pressure_viscosity=calibrated_cm100 --json")
+CM100_ROUGH_NS_PER_M = 928.2
+CM100_SMOOTH_NS_PER_M = 100.0
+# 1700 Hz, Rq 0.3 um coupled points at dx 0.5 um, 30 and 60 C: Fbx rms [N] (docs/performance.md; 90 C is
+# the report's own grid-convergence point)
+FBX_T_DX05_N = {30: 271.7, 60: 37.3}
+FBX_T_DX05_CMD = ("tribodyn solve --mesh-frequency 1700 --rq 0.3 --temperature T --set ehl.max_dx_m=5e-7 --json")
+# max|Fr| of the coupled 3000 Hz, Rq 0.66 um point at dx 0.5 um [N] (docs/performance.md)
+FR_ROUGH_DX05_N = 10.4
+
 DISAGREEMENTS = {
     "cm at 3000 Hz, smooth": (
         "Checked: Eq. 10c's terms (units, cell area dx times face width, eta* = eta/cosh(tau_m/tau0), the per-pair "
@@ -118,33 +132,93 @@ DISAGREEMENTS = {
         "calibrated_cm100 preset (alpha x 1.98, 10.18 GPa^-1 at 90 C) gives 100 N s/m (docs/config.md; "
         "Sensitivity below)."),
     "cm at 3000 Hz, Rq 0.66": (
-        "Checked: the same Eq. 10c sums as the smooth claim, at the paper's resolution (dx 1 um). Roughness raises "
-        "tribodyn's peak cm 36x over the smooth one at 3000 Hz, 90 C (140 against 3.9 N s/m), the paper 30x (3000 "
-        "against 100): the rise holds, the level hinges on alpha as the smooth one does. With the calibrated_cm100 "
-        "preset (smooth 100 N s/m by construction) the rough peak is 928 N s/m, 9x the smooth (`tribodyn solve "
-        "--mesh-frequency 3000 --rq 0.66 --set lubricant.pressure_viscosity=calibrated_cm100 --json`). The rough "
+        "Checked: the same Eq. 10c sums as the smooth claim, {grid}. {cm_rise}The level hinges on alpha as the "
+        f"smooth one does. At the paper's resolution with the calibrated_cm100 preset (smooth "
+        f"{CM100_SMOOTH_NS_PER_M:.0f} N s/m by construction) the rough peak is {CM100_ROUGH_NS_PER_M:.0f} N s/m, "
+        f"{CM100_ROUGH_NS_PER_M / CM100_SMOOTH_NS_PER_M:.1f}x the smooth (`{CM100_ROUGH_CMD}`). The rough "
         "friction's grid convergence is below."),
     "Fbx rms at 1700 Hz rises with roughness": (
         "Checked: the three surfaces' DTE curves overlap (the claim above), so Fbx follows the friction forces, and "
-        "rough friction is not grid-converged at the default dx 1 um. The grid-convergence table below refines the "
-        "1700 Hz points: at dx 0.35 um Fbx rms is 11.0 N (Rq 0.3) and 9.9 N (Rq 0.66) against 14.4 N smooth, so "
-        "refinement takes the rough Fbx below the smooth one rather than above it, and max|Fs| still moves 23 % and "
-        "190 % over the last refinement: the rough friction level is not settled on any grid computed here. It also "
-        "hinges on alpha (Sensitivity)."),
+        "rough friction is not grid-converged at the default dx 1 um. {fbx_refined}It also hinges on alpha "
+        "(Sensitivity)."),
     "Rq 0.3: Fbx rms at 1700 Hz lowest at 60 C": (
         "Checked: from 30 to 60 C Fbx falls with the viscosity, as in the paper; from 60 to 90 C, where the paper's "
-        "boundary friction raises it again as the film thins, tribodyn's keeps falling, here and in a single run at "
-        "dx 0.5 um (271.7 > 37.3 > 12.4 N, docs/performance.md). On the reduced grid the claim holds (Sensitivity), "
-        "because grid-scale asperity contacts inflate the boundary friction there."),
-    "|Fr| << |Fs|": (
+        "boundary friction raises it again as the film thins, tribodyn's keeps falling, here{fbx_t_fine}. On the "
+        "reduced grid the claim holds (Sensitivity), because grid-scale asperity contacts inflate the boundary "
+        "friction there."),
+    "|Fr| << |Fs| (3000_0.0": (
         "Checked: an independent steady solver gives Fr within 0.5 %. The plain ratio holds a one-sample Fr spike "
         "where the pair's load jumps (s = eps - 1); the ratio without it is shown beside. Fr/Fs falls as alpha "
         "rises (Sensitivity below)."),
+    "|Fr| << |Fs| (3000_0.66": (
+        "Checked: {fr_rough}The Sensitivity section's alpha study covers the smooth surfaces only."),
     "No apparent separation": (
         "Checked: the uncoupled dynamics with exactly these inputs separates near both peaks on 10 Hz sweeps up "
         "and down (docs/results/README.md), as DESIGN §2 expects from an independent check; the Sensitivity "
         "section tries the unprinted dynamics inputs (Table 2 convention, m, J, ct)."),
 }
+
+
+def _checked(data: dict) -> dict:
+    """The report's own numbers quoted in DISAGREEMENTS ({name: sentence}; "" where the plan did not
+    compute them)."""
+    h, conv = data.get("histories", {}), data.get("convergence", {}).get("rows", {})
+    reduced = "reduced grid" in data.get("plan", "")
+    out = {"cm_rise": "", "fbx_refined": "", "fr_rough": "", "fbx_t_fine": "",
+           "grid": "on the reduced grid (dx <= 8 um)" if reduced else "at the paper's resolution (dx 1 um)"}
+
+    def peak(key, name):
+        return max(abs(float(x)) for x in np.asarray(h[key][name]).ravel())
+    if "3000_0.66_90" in h and "3000_0.0_90" in h:
+        cm_r, cm_s = peak("3000_0.66_90", "engagement_cm"), peak("3000_0.0_90", "engagement_cm")
+        out["cm_rise"] = (f"Roughness raises tribodyn's peak cm {cm_r / cm_s:.0f}x over the smooth one at 3000 Hz, "
+                          f"90 C ({cm_r:.0f} against {cm_s:.1f} N s/m), the paper 30x (3000 against 100): the rise "
+                          "holds. ")
+        fs_r, fr_r = peak("3000_0.66_90", "engagement_fs"), peak("3000_0.66_90", "engagement_fr")
+        fr_s = peak("3000_0.0_90", "engagement_fr")
+        fine = [r for k, r in sorted(conv.items(), key=lambda kv: -kv[1]["dx_m"]) if k.startswith("3000_0.66_90_")]
+        half = conv.get("3000_0.66_90_dx0.5")
+        refined = (f"; under refinement max|Fs| falls to {fine[-1]['fs_max_n']:.3g} N at dx "
+                   f"{fine[-1]['dx_m'] * 1e6:g} um (table below)" if len(fine) >= 2 else "")
+        if half is not None:
+            refined += (f", while max|Fr| at dx 0.5 um is {FR_ROUGH_DX05_N:.1f} N (docs/performance.md): there the "
+                        f"ratio is {FR_ROUGH_DX05_N / half['fs_max_n']:.1f}, so the claim fails on the finer grid too")
+        out["fr_rough"] = (f"rough max|Fr| is {fr_r:.1f} N against {fr_s:.1f} N smooth (the rolling term h/2 dp/dx "
+                           f"over the asperity pressure gradients) and max|Fs| {fs_r:.1f} N{refined}. The narrower "
+                           "contact open width 1 passed this claim (0.160) on grid-scale contact spikes of Fs (max|Fs| "
+                           "70.3 N at dx 1 um, 4.05 N at dx 0.35 um; docs/performance.md). ")
+    rows = {rq: [r for k, r in sorted(conv.items(), key=lambda kv: -kv[1]["dx_m"]) if k.startswith(f"1700_{rq}_90_")]
+            for rq in ("0.3", "0.66")}
+    smooth = data.get("sweeps", {}).get("0.0")
+    if all(len(v) >= 2 for v in rows.values()) and smooth is not None:
+        f = np.asarray(smooth["mesh_frequency_hz"])
+        fbx_s = float(np.asarray(smooth["fbx_rms_n"])[int(np.argmin(np.abs(f - 1700.0)))])
+        last = {rq: v[-1] for rq, v in rows.items()}
+        ch = {rq: abs(v[-1]["fs_max_n"] - v[-2]["fs_max_n"]) / max(abs(v[-1]["fs_max_n"]), 1e-30) for rq, v in rows.items()}
+        below = all(r["fbx_rms_n"] < fbx_s for r in last.values())
+        out["fbx_refined"] = (
+            f"The grid-convergence table below refines the 1700 Hz points: at dx {last['0.3']['dx_m'] * 1e6:g} um Fbx "
+            f"rms is {last['0.3']['fbx_rms_n']:.1f} N (Rq 0.3) and {last['0.66']['fbx_rms_n']:.1f} N (Rq 0.66) against "
+            f"{fbx_s:.1f} N smooth" + (", so refinement takes the rough Fbx below the smooth one rather than above it"
+                                       if below else "")
+            + f"; max|Fs| moves {ch['0.3']:.0%} (Rq 0.3) and {ch['0.66']:.0%} (Rq 0.66) over the last refinement"
+            + (": at Rq " + " and ".join(f"{rq} um" for rq in ("0.3", "0.66") if ch[rq] > 0.1)
+               + " the peak friction is not settled on any grid computed here" if max(ch.values()) > 0.1 else "")
+            + ". ")
+    t90 = conv.get("1700_0.3_90_dx0.5")
+    if t90 is not None:
+        v = [FBX_T_DX05_N[30], FBX_T_DX05_N[60], t90["fbx_rms_n"]]
+        out["fbx_t_fine"] = (f" and at dx 0.5 um ({' > '.join(f'{x:.1f}' for x in v)} N at 30 / 60 / 90 C; 30 and 60 C: "
+                             f"`{FBX_T_DX05_CMD}`)")
+    return out
+
+
+def disagreement(claim: str, data: dict) -> str | None:
+    """What was checked behind a failed claim (DISAGREEMENTS, with the report's numbers filled in)."""
+    for prefix, text in DISAGREEMENTS.items():
+        if claim.startswith(prefix):
+            return text.format(**_checked(data))
+    return None
 
 
 class NotComputed(KeyError):
@@ -724,7 +798,7 @@ def markdown(data: dict, rows: list[dict], figs: list[Path], cmd: str, sensitivi
     n_done = sum(r["pass"] is not None for r in rows)
     lines += ["", f"{n_pass} of {n_done} computed claims pass; {len(rows) - n_done} not computed.", ""]
     notes = [(r, text) for r in rows if r["pass"] is False
-             for prefix, text in DISAGREEMENTS.items() if r["claim"].startswith(prefix)]
+             for text in [disagreement(r["claim"], data)] if text is not None]
     if notes:
         lines += ["Where tribodyn disagrees with the paper, by how much, and what was checked:", ""]
         lines += [f"- {cell(r['claim'])}: tribodyn {cell(r['tribodyn'])} against the paper's {cell(r['paper'])}. "
