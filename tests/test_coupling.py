@@ -359,18 +359,18 @@ def _assert_one_discrete_map(r, key, max_feedbacks):
 def test_the_loop_iterates_one_discrete_map(points):
     # every feedback after the first keeps the first one's EHL grid and time steps (so the warm starts
     # fit) and converges in few feedbacks: measured 1450 Hz Rq 0.3 3 feedbacks, 929 steps each,
-    # warm 0, 20, 629
+    # warm 0, 376, 750
     _assert_one_discrete_map(points.converged(1450.0, 0.3), (1450.0, 0.3), 4)
 
 
 @slow
 def test_the_loop_iterates_one_discrete_map_near_resonance_at_rq_0p66(points):
     # the same at 1700 Hz Rq 0.66, where the loop contracts by only ~2-10x a feedback: measured 6
-    # feedbacks (8.9e-3 9.9e-4 1.1e-4 7.1e-5 3.0e-5 4.1e-6), 937 of the last engagement's 1044 steps
-    # warm. With the fused field kernel alone (same formulas, other round-off) it took 7
-    # (8.9e-3 9.5e-4 2.1e-4 1.2e-4 4.7e-5 1.0e-5 4.1e-6): at this point the EHL map moves by ~1e-4 in
-    # Eq. 12's measure with the Newton path (round-off, line search, split steps), so the count is
-    # asserted with one feedback of margin
+    # feedbacks (5.7e-3 4.0e-4 1.4e-4 7.3e-5 1.3e-5 3.2e-6), 1042 of the last engagement's 1044 steps
+    # warm. With the contact open width 1 and the fused field kernel alone (same formulas, other
+    # round-off) it took 7 (8.9e-3 9.5e-4 2.1e-4 1.2e-4 4.7e-5 1.0e-5 4.1e-6): at this point the EHL
+    # map moves by ~1e-4 in Eq. 12's measure with the Newton path (round-off, line search, split
+    # steps), so the count is asserted with one feedback of margin
     _assert_one_discrete_map(points.converged(*SLOW_POINT), SLOW_POINT, 7)
 
 

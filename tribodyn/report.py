@@ -144,8 +144,8 @@ DISAGREEMENTS = {
     "Rq 0.3: Fbx rms at 1700 Hz lowest at 60 C": (
         "Checked: from 30 to 60 C Fbx falls with the viscosity, as in the paper; from 60 to 90 C, where the paper's "
         "boundary friction raises it again as the film thins, tribodyn's keeps falling, here{fbx_t_fine}. On the "
-        "reduced grid the claim holds (Sensitivity), because grid-scale asperity contacts inflate the boundary "
-        "friction there."),
+        "reduced grid the claim holds at the defaults (the Sensitivity section says under which mu_b), where "
+        "grid-scale asperity contacts inflate the boundary friction."),
     "|Fr| << |Fs| (3000_0.0": (
         "Checked: an independent steady solver gives Fr within 0.5 %. The plain ratio holds a one-sample Fr spike "
         "where the pair's load jumps (s = eps - 1); the ratio without it is shown beside. Fr/Fs falls as alpha "
@@ -184,9 +184,10 @@ def _checked(data: dict) -> dict:
             refined += (f", while max|Fr| at dx 0.5 um is {FR_ROUGH_DX05_N:.1f} N (docs/performance.md): there the "
                         f"ratio is {FR_ROUGH_DX05_N / half['fs_max_n']:.1f}, so the claim fails on the finer grid too")
         out["fr_rough"] = (f"rough max|Fr| is {fr_r:.1f} N against {fr_s:.1f} N smooth (the rolling term h/2 dp/dx "
-                           f"over the asperity pressure gradients) and max|Fs| {fs_r:.1f} N{refined}. The narrower "
-                           "contact open width 1 passed this claim (0.160) on grid-scale contact spikes of Fs (max|Fs| "
-                           "70.3 N at dx 1 um, 4.05 N at dx 0.35 um; docs/performance.md). ")
+                           f"over the asperity pressure gradients) and max|Fs| {fs_r:.1f} N{refined}. "
+                           + ("" if reduced else "At the paper's resolution the narrower contact open width 1 passed "
+                              "this claim (0.160) on grid-scale contact spikes of Fs (max|Fs| 70.3 N at dx 1 um, "
+                              "4.05 N at dx 0.35 um; docs/performance.md). "))
     rows = {rq: [r for k, r in sorted(conv.items(), key=lambda kv: -kv[1]["dx_m"]) if k.startswith(f"1700_{rq}_90_")]
             for rq in ("0.3", "0.66")}
     smooth = data.get("sweeps", {}).get("0.0")
