@@ -5,7 +5,7 @@ the engagement. Not a test: prints figures.
 
     python -m bench ehl_distributive            # the verification set below, N = 1024
     .venv/bin/python bench/bench_ehl_distributive.py [--grid 1024] [--steps 48] [--reps 3]
-        [--windows pitch_0.66_3000,0.15_0.3_1450,...] [--only distributive]
+        [--windows pitch_0.66_3000,0.15_0.3_1450,...] [--only distributive] [--open-width W]
 
 A window (s, Rq, fm): the engagement around position s sized to about --steps time steps of the
 rule time step on --grid nodes (dx <= 1 um). Per window and solver: ms a time step (median of --reps
@@ -124,6 +124,8 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=48)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--max-dx", type=float, default=1e-6)
+    ap.add_argument("--open-width", type=float, default=EHLOptions().contact_open_width,
+                    help="ehl.contact_open_width (the default's)")
     ap.add_argument("--windows", default=",".join(WINDOWS))
     ap.add_argument("--only", default=None, help="run one solver only (e.g. distributive: no agreement, no ratio)")
     ap.add_argument("--tuning", action="append", default=[], metavar="FIELD=VALUE",
@@ -143,7 +145,8 @@ def main(argv=None):
     warm = ehl.example_kinematics(3000.0, window=(0.87, 0.8702), points=5)
     for ls in ("reuse", "distributive"):
         ehl.solve_engagement(warm, lub, Roughness.from_rq(0.66e-6), Config().gear,
-                             EHLOptions(grid_points=a.grid, max_dx_m=a.max_dx, linear_solver=ls))
+                             EHLOptions(grid_points=a.grid, max_dx_m=a.max_dx, linear_solver=ls,
+                                        contact_open_width=a.open_width))
     solvers = (a.only,) if a.only else ("reuse", "distributive")
     rows, only = [], []
     for w in a.windows.split(","):
@@ -152,7 +155,7 @@ def main(argv=None):
         rough = Roughness.from_rq(rq)
         out = {}
         for ls in solvers:
-            opts = EHLOptions(grid_points=a.grid, max_dx_m=a.max_dx, linear_solver=ls)
+            opts = EHLOptions(grid_points=a.grid, max_dx_m=a.max_dx, linear_solver=ls, contact_open_width=a.open_width)
             res, ms, gm, kms = run(kin, lub, rough, opts, a.reps, tuning if ls == "distributive" else None)
             its = res.newton_iterations[1:]
             out[ls] = (res, ms)
