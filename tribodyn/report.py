@@ -162,7 +162,7 @@ DISAGREEMENTS = {
 def _checked(data: dict) -> dict:
     """The report's own numbers quoted in DISAGREEMENTS ({name: sentence}; "" where the plan did not
     compute them)."""
-    h, conv = data.get("histories", {}), data.get("convergence", {}).get("rows", {})
+    h, conv = data.get("histories", {}), (data.get("convergence") or {}).get("rows", {})
     reduced = "reduced grid" in data.get("plan", "")
     out = {"cm_rise": "", "fbx_refined": "", "fr_rough": "", "fbx_t_fine": "",
            "grid": "on the reduced grid (dx <= 8 um)" if reduced else "at the paper's resolution (dx 1 um)"}
@@ -176,7 +176,7 @@ def _checked(data: dict) -> dict:
                           "holds. ")
         fs_r, fr_r = peak("3000_0.66_90", "engagement_fs"), peak("3000_0.66_90", "engagement_fr")
         fr_s = peak("3000_0.0_90", "engagement_fr")
-        fine = [r for k, r in sorted(conv.items(), key=lambda kv: -kv[1]["dx_m"]) if k.startswith("3000_0.66_90_")]
+        fine = refinement(data, 3000, "0.66")
         half = conv.get("3000_0.66_90_dx0.5")
         refined = (f"; under refinement max|Fs| falls to {fine[-1]['fs_max_n']:.3g} N at dx "
                    f"{fine[-1]['dx_m'] * 1e6:g} um (table below)" if len(fine) >= 2 else "")
@@ -188,14 +188,13 @@ def _checked(data: dict) -> dict:
                            + ("" if reduced else "At the paper's resolution the narrower contact open width 1 passed "
                               "this claim (0.160) on grid-scale contact spikes of Fs (max|Fs| 70.3 N at dx 1 um, "
                               "4.05 N at dx 0.35 um; docs/performance.md). "))
-    rows = {rq: [r for k, r in sorted(conv.items(), key=lambda kv: -kv[1]["dx_m"]) if k.startswith(f"1700_{rq}_90_")]
-            for rq in ("0.3", "0.66")}
+    rows = {rq: refinement(data, 1700, rq) for rq in ("0.3", "0.66")}
     smooth = data.get("sweeps", {}).get("0.0")
     if all(len(v) >= 2 for v in rows.values()) and smooth is not None:
         f = np.asarray(smooth["mesh_frequency_hz"])
         fbx_s = float(np.asarray(smooth["fbx_rms_n"])[int(np.argmin(np.abs(f - 1700.0)))])
         last = {rq: v[-1] for rq, v in rows.items()}
-        ch = {rq: abs(v[-1]["fs_max_n"] - v[-2]["fs_max_n"]) / max(abs(v[-1]["fs_max_n"]), 1e-30) for rq, v in rows.items()}
+        ch = {rq: last_change(v, "fs_max_n") for rq, v in rows.items()}
         below = all(r["fbx_rms_n"] < fbx_s for r in last.values())
         out["fbx_refined"] = (
             f"The grid-convergence table below refines the 1700 Hz points: at dx {last['0.3']['dx_m'] * 1e6:g} um Fbx "
@@ -738,14 +737,26 @@ def figures(data: dict, out: Path) -> list[Path]:
     return paths
 
 
+def refinement(data: dict, f, rq, t_c=90.0) -> list[dict]:
+    """One grid-convergence point's rows by decreasing dx (empty if the plan did not compute it)."""
+    rows = (data.get("convergence") or {}).get("rows", {})
+    return sorted((r for k, r in rows.items() if k.startswith(f"{float(f):g}_{rq}_{float(t_c):g}_dx")),
+                  key=lambda r: -r["dx_m"])
+
+
+def last_change(rows: list[dict], key: str) -> float:
+    """The relative change of rows' `key` over the last refinement, relative to the finest."""
+    a, b = rows[-2][key], rows[-1][key]
+    return abs(b - a) / max(abs(b), 1e-30)
+
+
 def convergence_table(data: dict) -> dict:
     """{"<fm> Hz, Rq <Rq> um, <T> C": [rows by decreasing dx]} of the grid-convergence points."""
-    conv = data.get("convergence") or {}
     out = {}
-    for f, rq, t_c in conv.get("points", []):
-        rows = [r for k, r in conv.get("rows", {}).items() if k.startswith(f"{f:g}_{rq}_{t_c:g}_dx")]
+    for f, rq, t_c in (data.get("convergence") or {}).get("points", []):
+        rows = refinement(data, f, rq, t_c)
         if rows:
-            out[f"{f:g} Hz, Rq {rq} um, {t_c:g} C"] = sorted(rows, key=lambda r: -r["dx_m"])
+            out[f"{f:g} Hz, Rq {rq} um, {t_c:g} C"] = rows
     return out
 
 
@@ -764,10 +775,9 @@ def convergence_markdown(data: dict) -> list[str]:
             lines.append(f"| {point} | {r['dx_m'] * 1e6:g} | {r['grid_points']} | {r['fs_max_n']:.3g} | "
                          f"{r['cm_max_ns_per_m']:.4g} | {r['fbx_rms_n']:.4g} | {'yes' if r['converged'] else 'no'} |")
         if len(rows) >= 2:
-            a, b = rows[-2], rows[-1]
-            ch = lambda k: abs(b[k] - a[k]) / max(abs(b[k]), 1e-30)  # noqa: E731
-            lines.append(f"| {point}: change over the last refinement | | | {ch('fs_max_n'):.1%} | "
-                         f"{ch('cm_max_ns_per_m'):.1%} | {ch('fbx_rms_n'):.1%} | |")
+            ch = {k: last_change(rows, k) for k in ("fs_max_n", "cm_max_ns_per_m", "fbx_rms_n")}
+            lines.append(f"| {point}: change over the last refinement | | | {ch['fs_max_n']:.1%} | "
+                         f"{ch['cm_max_ns_per_m']:.1%} | {ch['fbx_rms_n']:.1%} | |")
     return lines + [""]
 
 
