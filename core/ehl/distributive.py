@@ -31,7 +31,6 @@ Method (one numba call a time step, fb_newton_krylov):
 """
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from ..errors import ConvergenceError
@@ -39,6 +38,7 @@ from .distributive_krylov import (band_factor, band_rows, band_solve, border, de
                                   distribution_weights, film, gmres, preconditioner_band, row_scales,
                                   scaled_norm, workspace)
 from .fields import CONTACT_FILM_M
+from .jit import kernel
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
 
 GMRES_MAX = 60       # Krylov vectors a cycle ...
@@ -47,7 +47,7 @@ RTOL_MIN = 1e-7      # GMRES relative residual near convergence (its ceiling: tu
 PIVOT_THRESHOLD = 0.1  # band LU: rows exchanged only where the diagonal is below this x the column's largest (module doc)
 
 
-@nb.njit(cache=True, nogil=True)   # a whole time step: the ROS node's heartbeat thread runs meanwhile
+@kernel(nogil=True)   # a whole time step: the ROS node's heartbeat thread runs meanwhile
 def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
                      max_iter, h_c, gap_scale, open_width, max_step, tol_dp, tol_load, line_search, nonmonotone,
                      eta0, ln_term, z, p0, rho0, tau0, project_contact_fill, project_fill_bound, band_q,
@@ -140,13 +140,16 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         for trial in range(line_search):
             if trial:
                 lam *= 0.5
+            # one array a loop: so they vectorise (kernels.fb_fields' comment)
             for i in range(n):
                 pt[i] = p[i] + lam * dp[i]
+            for i in range(n):
                 tt[i] = theta[i] + lam * dth[i]
             ht = h0 + lam * dh0
             project_trial(tt, theta, dth, gap0, it, project_contact_fill, project_fill_bound)
             for i in range(n):
                 Kt[i] = Kp[i] + lam * Kstep[i]
+            for i in range(n):
                 h[i] = ht + parabola[i] + Kt[i] - rough[i]
             (rho, drho, eta, dln, etas, f, fh, fp, contact, mm, op, dop, resid, da, db, gap) = fb_fields(
                 pt, h, tt, m_old, inv_dt, ur, us, dx, w, ps, h_c, gap_scale, open_width, eta0, ln_term, z, p0,

@@ -7,6 +7,8 @@ import numba as nb
 import numpy as np
 import rocket_fft  # noqa: F401  (registers numpy.fft / scipy.fft for numba)
 
+from .jit import kernel
+
 
 def workspace(n: int, maxit: int, band_q: int):
     """(V, Z, H, AB, ipiv, top): the step kernel's arrays for a grid of n nodes (m <= 2 n + 1
@@ -31,7 +33,7 @@ def kernel_spectrum(kern: np.ndarray, nfft: int) -> np.ndarray:
 # sequential ones by round-off only; the step kernel gained 1.08x (docs/performance.md). Inlined:
 # as calls they kept only a third of the gain.
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def dot(a, b, m):
     """sum of a[l] b[l] over l < m."""
     s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
@@ -50,7 +52,7 @@ def dot(a, b, m):
     return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def total(a):
     """sum of a."""
     m = a.shape[0]
@@ -70,7 +72,7 @@ def total(a):
     return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def scaled_norm(r, s):
     """|r * s| (Euclidean) without a temporary array."""
     m = r.shape[0]
@@ -93,7 +95,7 @@ def scaled_norm(r, s):
     return np.sqrt(((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7)))
 
 
-@nb.njit(cache=True)
+@kernel()
 def deflect(p, kf, nfft, out):
     """out = K p (Toeplitz) by the circulant convolution of length nfft with spectrum kf."""
     n = p.shape[0]
@@ -107,7 +109,7 @@ def deflect(p, kf, nfft, out):
         out[i] = y[i]
 
 
-@nb.njit(cache=True)
+@kernel()
 def film(p, h0, parabola, rough, kf, nfft, Kp, h):
     """Film (Eq. 6): h = h0 + x^2 / 2R + K p - (S1 + S2); Kp gets K p."""
     deflect(p, kf, nfft, Kp)
@@ -118,7 +120,7 @@ def film(p, h0, parabola, rough, kf, nfft, Kp, h):
 # ---------------------------------------------------------------------------------------------
 # banded LU with threshold pivoting; row c of AB holds column c of the band: AB[c, kl + ku + i - c] = A[i, c]
 
-@nb.njit(cache=True)
+@kernel()
 def band_factor(AB, m, kl, ku, ipiv, top, tau):
     """In place LU with threshold partial pivoting: rows are exchanged only where the diagonal is
     below tau x the column's largest entry below it (tau = 1: partial pivoting, dgbtf2). U's diagonal
@@ -173,7 +175,7 @@ def band_factor(AB, m, kl, ku, ipiv, top, tau):
     return reach
 
 
-@nb.njit(cache=True)
+@kernel()
 def band_solve(AB, m, kl, ku, ipiv, top, b):
     """b := A^-1 b with band_factor's factors, each column of U from its top row. No division and no
     test on the back substitution's chain of dependent entries (a division there and a zero test a
@@ -248,7 +250,7 @@ def band_solve(AB, m, kl, ku, ipiv, top, b):
     _backward_columns(AB, kv, top, b, 9)
 
 
-@nb.njit(cache=True)
+@kernel()
 def _forward_columns(AB, m, kl, kv, ipiv, b, j0):
     """The forward substitution (unit L, row exchanges) from column j0 on, over contiguous slices."""
     for j in range(j0, m):
@@ -265,7 +267,7 @@ def _forward_columns(AB, m, kl, kv, ipiv, b, j0):
             seg[r] -= lj[r] * bj
 
 
-@nb.njit(cache=True)
+@kernel()
 def _backward_columns(AB, kv, top, b, j1):
     """The back substitution from column j1 down to 0, each column of U from its top row."""
     for j in range(j1, -1, -1):
@@ -282,7 +284,7 @@ def _backward_columns(AB, kv, top, b, j1):
 # ---------------------------------------------------------------------------------------------
 # the Newton system of one iterate (unknowns t (n), w (the k gap-branch nodes G), z = dh0 / h_s)
 
-@nb.njit(cache=True)
+@kernel()
 def jacobian_apply(v, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, y):
     """y = rs * (J v), J the reduced Newton matrix (gmres.fb_operator), K by FFT."""
     n = ap.shape[1]
@@ -314,7 +316,7 @@ def jacobian_apply(v, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, k
         y[i] *= rs[i]
 
 
-@nb.njit(cache=True)
+@kernel()
 def band_rows(ap, ah, kern, tsub, tdiag, a1, b1, ps, W, Jt):
     """Jt[i, W + d] = J[i, t_(i+d)] (unscaled Reynolds rows) for |d| <= W. The kernel values of each
     offset are gathered once and a row is filled over contiguous slices without branches (the
@@ -358,7 +360,7 @@ def band_rows(ap, ah, kern, tsub, tdiag, a1, b1, ps, W, Jt):
             row[c] = v
 
 
-@nb.njit(cache=True)
+@kernel()
 def row_scales(ah, kern, tsub, tdiag, G, da, db, ps, hs, hc, dxw, Jt, W, rs):
     """rs = 1 / (largest magnitude of each row), estimated from the near band (|i - j| <= 3, where the
     log kernel is largest), the bordering entries and the gap nodes' theta columns."""
@@ -384,7 +386,7 @@ def row_scales(ah, kern, tsub, tdiag, G, da, db, ps, hs, hc, dxw, Jt, W, rs):
             rs[g + 1] = 1.0 / abs(tsub[g + 1])
 
 
-@nb.njit(cache=True)
+@kernel()
 def distribution(b1, G, n):
     """(elig, pos): the nodes whose unknown is distributed (interior, b1 > 1/2: full film or gap
     branch; not the cavitated ones, whose t is a fill fraction) and each node's place in the
@@ -403,7 +405,7 @@ def distribution(b1, G, n):
     return elig, pos
 
 
-@nb.njit(cache=True)
+@kernel()
 def distribution_weights(elig):
     """(cl, cr): column j of D is e_j - cl_j e_(j-1) - cr_j e_(j+1), 1/2 where j and its neighbour are
     both distributed, else 0 (the one definition of D: the band, its border and the solve use it)."""
@@ -418,7 +420,7 @@ def distribution_weights(elig):
     return cl, cr
 
 
-@nb.njit(cache=True)
+@kernel()
 def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, Q, cl, cr, pos, Jt, W, AB):
     """The band |node i - node j| <= Q of rs * (J D) in the expanded ordering, into AB (band storage,
     kl = ku = 2 Q + 1: a gap node takes two places). h0 column and load row not included.
@@ -461,7 +463,7 @@ def preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc,
         AB[c, kv] = -db[g] * rs[n + r]
 
 
-@nb.njit(cache=True)
+@kernel()
 def border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos):
     """The exact h0 column c and load row r of rs * (J D), expanded ordering."""
     n = ah.shape[1]
@@ -483,7 +485,7 @@ def border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos):
     return c, row
 
 
-@nb.njit(cache=True)
+@kernel()
 def precondition(v, G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, out):
     """out = D M^-1 v, M = [B c; r^T 0] the bordered band (u = B^-1 c, row_u = r . u): the Schur
     complement of the corner gives z = (r . B^-1 f - g) / (r . u), then x = B^-1 f - z u."""
@@ -510,7 +512,7 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, out):
     out[me] = z
 
 
-@nb.njit(cache=True)
+@kernel()
 def krylov_update(H, g, Z, done, m, x):
     """x += Z[:done]^T y, y the least-squares solution of GMRES's triangular system H[:done, :done]
     y = g[:done] (after the Givens rotations), by back substitution."""
@@ -525,7 +527,7 @@ def krylov_update(H, g, Z, done, m, x):
             x[l] += y[i] * Z[i, l]
 
 
-@nb.njit(cache=True)
+@kernel()
 def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
           pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H):
     """Right-preconditioned restarted GMRES(maxit) from x = 0 (modified Gram-Schmidt, Givens rotations).

@@ -2,13 +2,13 @@
 system, the carried mass of the active set (few and flat, cache=True)."""
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from .distributive_krylov import deflect, film, total
+from .jit import kernel
 
 
-@nb.njit(cache=True)
+@kernel()
 def carried_mass(m, mfloor, cav):
     """Mass per area (rho h) carried by the flow, node by node in the rolling direction.
 
@@ -28,7 +28,7 @@ def carried_mass(m, mfloor, cav):
     return out
 
 
-@nb.njit(cache=True)
+@kernel()
 def band_apply(a, x):
     """y = T x for a tridiagonal T given as (sub, diag, sup) rows."""
     n = x.shape[0]
@@ -44,7 +44,7 @@ def band_apply(a, x):
 
 
 
-@nb.njit(cache=True)
+@kernel()
 def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale, open_width,
               eta0, ln_term, z, p0, rho0, tau0):
     """Fields, residual rows and Fischer-Burmeister partials of the mass-conserving system at
@@ -62,7 +62,7 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
     resid = np.empty(2 * n + 1)
     hc3 = h_c ** 3
     deg = 1.0 - np.sqrt(0.5)
-    # reciprocals once: the loop below was bound by its divisions as much as by exp and log
+    # reciprocals once: the loops below were bound by their divisions as much as by exp and log
     inv_p0 = 1.0 / p0
     shear = abs(us) / tau0
     inv_open = 1.0 / (open_width * h_c)
@@ -76,44 +76,58 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
         qz = np.exp(z * np.log(q))         # = q ** z; pow() made this loop 11 % slower (the same to 1e-14)
         eta[i] = eta0 * np.exp(ln_term * (qz - 1.0))
         dln[i] = ln_term * z * qz / q * inv_p0 if pi >= 0.0 else 0.0
+    # The rest in loops that each write one to three arrays: LLVM vectorises a loop only where it can
+    # check at run time that its arrays do not overlap, and it gives up beyond a few such checks (one
+    # loop writing all thirteen ran a node at a time: fb_fields 36 -> 24 us at N 1024, bit for bit)
     for i in range(n):
         pi = p[i]
         pp = pi if pi > 0.0 else 0.0
         den = 5.9e8 + pp
         rho[i] = rho0 * (5.9e8 + 1.34 * pp) / den
         drho[i] = rho0 * 0.34 * 5.9e8 / (den * den) if pi >= 0.0 else 0.0
+    for i in range(n):
         hi = h[i]
         contact[i] = hi <= h_c
-        hp = hi if hi > h_c else h_c
-        s = eta[i] * shear / hp
-        s2 = s * s
-        g = 1.0 + s2
-        etas[i] = eta[i] / np.sqrt(g)
-        h3 = hp ** 3 - hc3
-        c0 = rho[i] / (12.0 * etas[i])
-        f[i] = c0 * h3
-        fh[i] = 0.0 if hi <= h_c else c0 * (3.0 * hp * hp - h3 * s2 / (g * hp))
-        fp[i] = f[i] * (drho[i] / rho[i] - dln[i] / g)
-        m[i] = rho[i] * theta[i] * hp
         t = (hi - h_c) * inv_open
         t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
         op[i] = t * t * (3.0 - 2.0 * t)
         dop[i] = 6.0 * t * (1.0 - t) * inv_open
-        # complementarity row: the gap branch near contact, the pressure branch elsewhere
-        a_p = pi * inv_ps
-        a_g = (hi - h_c) * inv_gap
+    # Eyring: s = eta |us| / (h tau0), eta* = eta / sqrt(1 + s^2) (the film at least h_c)
+    for i in range(n):
+        hp = max(h[i], h_c)
+        s = eta[i] * shear / hp
+        etas[i] = eta[i] / np.sqrt(1.0 + s * s)
+    for i in range(n):
+        hp = max(h[i], h_c)
+        f[i] = rho[i] / (12.0 * etas[i]) * (hp * hp * hp - hc3)
+        m[i] = rho[i] * theta[i] * hp
+    for i in range(n):
+        hi = h[i]
+        hp = max(hi, h_c)
+        s = eta[i] * shear / hp
+        s2 = s * s
+        h3 = hp * hp * hp - hc3
+        fh[i] = 0.0 if hi <= h_c else rho[i] / (12.0 * etas[i]) * (3.0 * hp * hp - h3 * s2 / ((1.0 + s2) * hp))
+    for i in range(n):
+        s = eta[i] * shear / max(h[i], h_c)
+        fp[i] = f[i] * (drho[i] / rho[i] - dln[i] / (1.0 + s * s))
+    # complementarity rows: the gap branch near contact, the pressure branch elsewhere
+    for i in range(n):
+        a_p = p[i] * inv_ps
+        a_g = (h[i] - h_c) * inv_gap
         on_gap = a_g < a_p
         gap[i] = on_gap
         a = a_g if on_gap else a_p
         b = 1.0 - theta[i]
-        r = np.sqrt(a * a + b * b)         # |a|, |b| are O(1-100): no overflow for hypot to guard
-        if r == 0.0:
-            da[i] = deg
-            db[i] = deg
-        else:
-            da[i] = 1.0 - a / r
-            db[i] = 1.0 - b / r
-        resid[n + i] = a + b - r
+        resid[n + i] = a + b - np.sqrt(a * a + b * b)   # |a|, |b| are O(1-100): no overflow for hypot to guard
+    for i in range(n):
+        a_p = p[i] * inv_ps
+        a_g = (h[i] - h_c) * inv_gap
+        a = a_g if a_g < a_p else a_p
+        b = 1.0 - theta[i]
+        r = np.sqrt(a * a + b * b)
+        da[i] = deg if r == 0.0 else 1.0 - a / r
+        db[i] = deg if r == 0.0 else 1.0 - b / r
     dx2 = dx * dx
     resid[0] = p[0]
     resid[n - 1] = p[n - 1]
@@ -131,7 +145,7 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
     return rho, drho, eta, dln, etas, f, fh, fp, contact, m, op, dop, resid, da, db, gap
 
 
-@nb.njit(cache=True)
+@kernel()
 def fb_bands(p, h, f, fh, fp, rho, drho, m, theta, op, dop, ur, inv_dt, dx, h_c):
     """Tridiagonal rows (sub, diag, sup) of d R / d p at fixed h (ap) and d R / d h (ah) of the
     mass-conserving Reynolds rows, and their fill-fraction bands (tsub, tdiag): the same as
@@ -142,6 +156,18 @@ def fb_bands(p, h, f, fh, fp, rho, drho, m, theta, op, dop, ur, inv_dt, dx, h_c)
     dx2 = dx * dx
     up = ur / dx
     c = up + inv_dt
+    # three loops, one a band: one loop writing all four ran a node at a time (fb_fields' comment;
+    # 16 -> 7 us at N 1024, bit for bit)
+    for i in range(1, n - 1):
+        dpe = (p[i + 1] - p[i]) / dx2
+        dpw = (p[i] - p[i - 1]) / dx2
+        we = 0.5 * op[i] * op[i + 1]
+        ww = 0.5 * op[i - 1] * op[i]
+        fe = 0.5 * (f[i] + f[i + 1]) * op[i] * op[i + 1]
+        fw = 0.5 * (f[i - 1] + f[i]) * op[i - 1] * op[i]
+        ap[0, i] = fw / dx2 - ww * fp[i - 1] * dpw + up * m[i - 1] / rho[i - 1] * drho[i - 1]
+        ap[1, i] = -(fe + fw) / dx2 + fp[i] * (we * dpe - ww * dpw) - c * m[i] / rho[i] * drho[i]
+        ap[2, i] = fe / dx2 + we * fp[i + 1] * dpe
     for i in range(1, n - 1):
         dpe = (p[i + 1] - p[i]) / dx2
         dpw = (p[i] - p[i - 1]) / dx2
@@ -149,17 +175,13 @@ def fb_bands(p, h, f, fh, fp, rho, drho, m, theta, op, dop, ur, inv_dt, dx, h_c)
         ww = 0.5 * op[i - 1] * op[i]
         se = 0.5 * (f[i] + f[i + 1])
         sw = 0.5 * (f[i - 1] + f[i])
-        fe = se * op[i] * op[i + 1]
-        fw = sw * op[i - 1] * op[i]
         thw = theta[i - 1] if h[i - 1] > h_c else 0.0
         thi = theta[i] if h[i] > h_c else 0.0
-        ap[0, i] = fw / dx2 - ww * fp[i - 1] * dpw + up * m[i - 1] / rho[i - 1] * drho[i - 1]
-        ap[1, i] = -(fe + fw) / dx2 + fp[i] * (we * dpe - ww * dpw) - c * m[i] / rho[i] * drho[i]
-        ap[2, i] = fe / dx2 + we * fp[i + 1] * dpe
         ah[0, i] = -ww * fh[i - 1] * dpw + up * rho[i - 1] * thw - sw * dop[i - 1] * op[i] * dpw
         ah[1, i] = (fh[i] * (we * dpe - ww * dpw) - c * rho[i] * thi
                     + se * dop[i] * op[i + 1] * dpe - sw * op[i - 1] * dop[i] * dpw)
         ah[2, i] = we * fh[i + 1] * dpe + se * op[i] * dop[i + 1] * dpe
+    for i in range(1, n - 1):
         hw = h[i - 1] if h[i - 1] > h_c else h_c
         hi = h[i] if h[i] > h_c else h_c
         tsub[i] = up * rho[i - 1] * hw
@@ -169,7 +191,7 @@ def fb_bands(p, h, f, fh, fp, rho, drho, m, theta, op, dop, ur, inv_dt, dx, h_c)
     return ap, ah, tsub, tdiag
 
 
-@nb.njit(cache=True)
+@kernel()
 def reduce_system(resid, da, db, gap):
     """The reduced Newton step's elimination of the pressure-branch phi rows (fischer_burmeister.fb_step):
     dp = p_H (b1 t + a_part), dtheta = a1 t + t_part (gap-branch nodes and the ends: a1 = 0, b1 = 1,
@@ -188,21 +210,25 @@ def reduce_system(resid, da, db, gap):
             G[r] = i
             isgap[i] = r
             r += 1
+    # a pressure-branch node's phi row is eliminated; the ends (theta = 1 kept) and the gap-branch
+    # nodes keep theta as an unknown (a1 = 0, b1 = 1, no particular part). One array a loop, so that
+    # they vectorise (fb_fields' comment).
     a1, b1 = np.empty(n), np.empty(n)
     a_part, t_part = np.zeros(n), np.zeros(n)
-    for i in range(n):
-        if i == 0 or i == n - 1 or gap[i]:     # the ends (theta = 1 kept) and the gap-branch nodes
-            a1[i], b1[i] = 0.0, 1.0
-        else:                                   # a pressure-branch node: its phi row eliminated
-            a1[i], b1[i] = da[i], db[i]
-            phi = resid[n + i]
-            den = a1[i] * a1[i] + b1[i] * b1[i]
-            a_part[i] = -phi * a1[i] / den
-            t_part[i] = phi * b1[i] / den
+    a1[0] = a1[n - 1] = 0.0
+    b1[0] = b1[n - 1] = 1.0
+    for i in range(1, n - 1):
+        a1[i] = 0.0 if gap[i] else da[i]
+    for i in range(1, n - 1):
+        b1[i] = 1.0 if gap[i] else db[i]
+    for i in range(1, n - 1):
+        a_part[i] = 0.0 if gap[i] else -resid[n + i] * a1[i] / (a1[i] * a1[i] + b1[i] * b1[i])
+    for i in range(1, n - 1):
+        t_part[i] = 0.0 if gap[i] else resid[n + i] * b1[i] / (a1[i] * a1[i] + b1[i] * b1[i])
     return G, isgap, a1, b1, a_part, t_part
 
 
-@nb.njit(cache=True)
+@kernel()
 def reduced_rhs(resid, ap, ah, tsub, tdiag, dp_part, Kdp, t_part, G, da, gap_h, dx_over_w):
     """Right-hand side of the reduced Newton step: the residual less the eliminated rows' particular
     part (dp_part = p_H a_part, Kdp = K dp_part, t_part)."""
@@ -223,7 +249,7 @@ def reduced_rhs(resid, ap, ah, tsub, tdiag, dp_part, Kdp, t_part, G, da, gap_h, 
     return rhs
 
 
-@nb.njit(cache=True)
+@kernel()
 def project_trial(tt, theta, dth, gap0, it, project_contact_fill, project_fill_bound):
     """The fill-fraction projections of a line-search trial, in place (tuning.fb_project_contact_fill,
     fb_project_fill_bound): the roots are unchanged, the first iterations are not cut down."""
@@ -238,7 +264,7 @@ def project_trial(tt, theta, dth, gap0, it, project_contact_fill, project_fill_b
                 tt[i] = 1.0
 
 
-@nb.njit(cache=True)
+@kernel()
 def expand_step(d, a1, b1, a_part, t_part, G, p_scale, rs):
     """(dp, dtheta, merit row scales) from the reduced step d (unknowns t, the gap-branch dtheta,
     z): the eliminated rows' dp = p_H (b1 t + a_part), dtheta = a1 t + t_part; theta = 1 kept at the
@@ -248,8 +274,9 @@ def expand_step(d, a1, b1, a_part, t_part, G, p_scale, rs):
     m = n + k + 1
     dp = np.empty(n)
     dth = np.empty(n)
-    for i in range(n):
+    for i in range(n):                 # one array a loop: so they vectorise (fb_fields' comment)
         dp[i] = p_scale * (b1[i] * d[i] + a_part[i])
+    for i in range(n):
         dth[i] = a1[i] * d[i] + t_part[i]
     for r in range(k):
         dth[G[r]] = d[n + r]
@@ -266,7 +293,7 @@ def expand_step(d, a1, b1, a_part, t_part, G, p_scale, rs):
 
 DIRECT_DEFLECTION_MAX_K = 16    # close_gaps: K dp summed over dp's k nonzero columns up to this k, else by FFT
 
-@nb.njit(cache=True)
+@kernel()
 def transport(a, nodes):
     """a carried downstream by `nodes` grid nodes by linear interpolation, the end values held:
     numpy.interp(i - nodes, i, a) term by term (the same formula, so the same numbers)."""
@@ -287,7 +314,7 @@ def transport(a, nodes):
     return out
 
 
-@nb.njit(cache=True)
+@kernel()
 def close_gaps(p, h0, parabola, rough, kern, kf, nfft, h_c, rounds):
     """The contact pressure dp >= 0 that brings the nodes below the contact film h_c back to it under
     p: the small elastic contact problem K_AA dp_A = h_c - h_A on the set A, re-formed up to `rounds`

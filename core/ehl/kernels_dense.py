@@ -2,13 +2,13 @@
 dense step with cavitated runs eliminated, and the whole dense Newton iteration of small grids."""
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from .jit import kernel
 from .kernels import expand_step, fb_bands, fb_fields, project_trial, reduce_system, reduced_rhs
 
 
-@nb.njit(cache=True)
+@kernel()
 def bordered_jacobian(ap, ah, kern, dx_over_w, p_scale, h_scale, out):
     """Row-scaled bordered Jacobian of the discrete Reynolds system, in one pass.
 
@@ -54,7 +54,7 @@ def bordered_jacobian(ap, ah, kern, dx_over_w, p_scale, h_scale, out):
     return rs
 
 
-@nb.njit(cache=True)
+@kernel()
 def banded_jacobian(ap, ah, kern, q, p_scale, h_scale, ab, col, rs):
     """The part |i - j| <= q of the scaled Reynolds Jacobian p_scale (A_p + A_h K), in LAPACK band
     storage for dgbtrf (ab[2q + i - j, j] = J[i, j], kl = ku = q), its h0 column h_scale A_h 1
@@ -93,7 +93,7 @@ def banded_jacobian(ap, ah, kern, q, p_scale, h_scale, ab, col, rs):
         col[i] = c * s
 
 
-@nb.njit(cache=True)
+@kernel()
 def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w, p_scale, h_scale, gap_scale,
                 out, sdiag, ssub):
     """Row-scaled Jacobian of the Fischer-Burmeister Newton step (fischer_burmeister.fb_step) in the
@@ -190,7 +190,7 @@ def fb_jacobian(ap, ah, kern, tsub, tdiag, a1, b1, G, da, db, col_of, dx_over_w,
     return rs
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _scale_row(out, i, mr, big):
     """Divide row i of out by its largest magnitude (at least `big`); return the scale."""
     for c in range(mr):
@@ -203,7 +203,7 @@ def _scale_row(out, i, mr, big):
     return sc
 
 
-@nb.njit(cache=True)
+@kernel()
 def eliminate_runs(J, b, S, sdiag, ssub):
     """In place, for linear_dense.DenseLU.fb_assemble: rows S of [J | b] become those of L^-1 [J_S | b_S]
     (L lower bidiagonal: sdiag on the diagonal, ssub between consecutive nodes of S), and the row
@@ -229,13 +229,13 @@ def eliminate_runs(J, b, S, sdiag, ssub):
             b[i + 1] -= c * b[i]
 
 
-@nb.njit(cache=True)
+@kernel()
 def _fb_film(K, p, h0, parabola, rough):
     """Film (Eq. 6) on a small grid: h0 + x^2 / 2R + K p - (S1 + S2), K the dense influence matrix."""
     return h0 + parabola + np.dot(K, p) - rough
 
 
-@nb.njit(cache=True)
+@kernel()
 def _fb_dense_step(p, resid, da, db, gap, bands, K, kern, dx, w, p_scale, h_scale, gap_h, eliminate_b1):
     """One Newton step (dp, dtheta, dh0 / h_s, merit row scales) of the Fischer-Burmeister system by
     dense LU: fischer_burmeister.fb_step and the dense solve in one kernel (the pressure-branch nodes' phi rows
@@ -285,7 +285,7 @@ def _fb_dense_step(p, resid, da, db, gap, bands, K, kern, dx, w, p_scale, h_scal
     return dp, dth, d[m - 1] * h_scale, merit_scale
 
 
-@nb.njit(cache=True, nogil=True)   # a whole time step: the ROS node's heartbeat thread runs meanwhile
+@kernel(nogil=True)   # a whole time step: the ROS node's heartbeat thread runs meanwhile
 def fb_newton_dense(p, h0, theta, K, kern, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
                     max_iter, h_c, gap_scale, open_width, eliminate_b1, max_step, tol_dp, tol_load,
                     line_search, nonmonotone, eta0, ln_term, z, p0, rho0, tau0, project_contact_fill,

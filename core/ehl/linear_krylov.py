@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack
@@ -15,12 +14,13 @@ from . import kernels_dense as kd
 from .distributive_krylov import band_factor, band_solve, deflect, krylov_update
 from .fields import CONTACT_FILM_M, bands
 from .gmres import FBSystem, fb_operator, gmres, inexact_rtol
+from .jit import kernel
 from .kernels import band_apply
 
 ACTIVE_SET_PIVOT = 1.0   # the Reynolds band's LU: partial pivoting (band_factor's threshold)
 
 
-@nb.njit(cache=True)
+@kernel()
 def _active_set_apply(v, ap, ah, kf, nfft, ps, hs, dxw, rs, y):
     """y = rs * (J v) for the bordered Jacobian in scaled unknowns (dp / p_s, dh0 / h_s), matrix-free:
     J = [[A_p + A_h K, A_h 1], [dx / w, 0]], K applied by FFT."""
@@ -39,7 +39,7 @@ def _active_set_apply(v, ap, ah, kf, nfft, ps, hs, dxw, rs, y):
     y[n] = dxw * dp.sum() * rs[n]
 
 
-@nb.njit(cache=True)
+@kernel()
 def _active_set_precondition(r, AB, q, ipiv, top, g, lg, out):
     """out = M^-1 r: the band of the Reynolds block, the h0 column and load row by a Schur complement."""
     n = g.shape[0]
@@ -51,7 +51,7 @@ def _active_set_precondition(r, AB, q, ipiv, top, g, lg, out):
     out[n] = z
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def active_set_krylov(ap, ah, kern, kf, nfft, q, ps, hs, load_scale, dxw, res, rtol, maxit, restarts, V, Z, H):
     """BandedKrylov.active_set's Newton step in one call: the band of the scaled Jacobian
     (kernels_dense.banded_jacobian) by band LU, and right-preconditioned restarted GMRES(maxit) as

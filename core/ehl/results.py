@@ -3,11 +3,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numba as nb
 import numpy as np
 
 from ..exchange import PairLubrication
 from .fields import CONTACT_FILM_M, Fields, Grid, Lub, Step, smoothstep
+from .jit import kernel
 
 # The friction sums blend boundary and film shear over FRICTION_BLEND_WIDTH h_c (Fischer-Burmeister),
 # close to the paper's split at h_c (a blend over h_c..2 h_c moved rough Fbx far from it)
@@ -134,7 +134,7 @@ def friction_forces(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, 
                           grid.dx * face, 1.0 / grid.dx, st.u1, st.u2, u1k, u2k, lb.mu_b, lb.tau0, form == "eyring")
 
 
-@nb.njit(cache=True)
+@kernel()
 def _friction_sums(p, h_film, contact, etas, eta, w, area, inv_dx, u1, u2, u1k, u2k, mu_b, tau0, eyring):
     """friction_forces' sums in one pass (a step's ~25 numpy calls cost 0.3 ms; the reference numpy
     form is tests/ehl_reference.friction_forces_reference). dp/dx as np.gradient: central inside,
