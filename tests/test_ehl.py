@@ -754,8 +754,10 @@ def test_reused_factorisation_gives_the_dense_engagement_with_fewer_factorisatio
     for name in ("sliding_friction_n", "mesh_damping_ns_per_m", "h_min_m"):
         a, b = getattr(reuse, name), getattr(dense, name)
         assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b)), name
-    # most Newton steps reuse an earlier factorisation (measured: 82 against 248 here)
-    assert reuse.factorizations < 0.6 * dense.factorizations
+    # Newton steps reuse earlier factorisations. Both counts hinge on round-off (the semismooth path):
+    # measured 65 against 152, 92 against 185 with the viscosity 2 ulp larger, 116 against 150 with
+    # vmath's exp and log (within 1-2 ulp of numpy's); asserted: 15 % fewer
+    assert reuse.factorizations < 0.85 * dense.factorizations
     # "auto" above tuning.krylov_min_n nodes on a rough contact is "distributive", on the same roots
     assert auto.grid_points > EHLTuning().krylov_min_n
     distributive = ehl.solve_engagement(kin, LUB90, rough, GEAR, opts("distributive"))

@@ -6,6 +6,7 @@ import numpy as np
 
 from .distributive_krylov import deflect, film, total
 from .jit import kernel
+from .vmath import exp_v, log_v
 
 
 @kernel()
@@ -68,13 +69,14 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
     inv_open = 1.0 / (open_width * h_c)
     inv_gap = 1.0 / (gap_scale * h_c)
     inv_ps = 1.0 / p_scale
-    # the viscosity's exp and log in a loop of their own, so that the rest compiles to vector code
+    # the viscosity in a loop of its own; exp_v and log_v (vmath) vectorise where np.exp and np.log
+    # are a libm call a node
     for i in range(n):
         pi = p[i]
         pp = pi if pi > 0.0 else 0.0
         q = 1.0 + pp * inv_p0
-        qz = np.exp(z * np.log(q))         # = q ** z; pow() made this loop 11 % slower (the same to 1e-14)
-        eta[i] = eta0 * np.exp(ln_term * (qz - 1.0))
+        qz = exp_v(z * log_v(q))           # = q ** z
+        eta[i] = eta0 * exp_v(ln_term * (qz - 1.0))
         dln[i] = ln_term * z * qz / q * inv_p0 if pi >= 0.0 else 0.0
     # The rest in loops that each write one to three arrays: LLVM vectorises a loop only where it can
     # check at run time that its arrays do not overlap, and it gives up beyond a few such checks (one
