@@ -45,6 +45,18 @@ def band_apply(a, x):
 
 
 
+@kernel(inline="always")
+def _fb_arguments(pi, hi, thi, inv_ps, h_c, inv_gap):
+    """A node's Fischer-Burmeister arguments: (gap branch?, a = min(p / p_H, (h - h_c) / h_c), b = 1 - theta,
+    sqrt(a^2 + b^2)); |a|, |b| are O(1-100): no overflow for hypot to guard."""
+    a_p = pi * inv_ps
+    a_g = (hi - h_c) * inv_gap
+    on_gap = a_g < a_p
+    a = a_g if on_gap else a_p
+    b = 1.0 - thi
+    return on_gap, a, b, np.sqrt(a * a + b * b)
+
+
 @kernel()
 def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale, open_width,
               eta0, ln_term, z, p0, rho0, tau0):
@@ -115,19 +127,11 @@ def fb_fields(p, h, theta, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale
         fp[i] = f[i] * (drho[i] / rho[i] - dln[i] / (1.0 + s * s))
     # complementarity rows: the gap branch near contact, the pressure branch elsewhere
     for i in range(n):
-        a_p = p[i] * inv_ps
-        a_g = (h[i] - h_c) * inv_gap
-        on_gap = a_g < a_p
+        on_gap, a, b, r = _fb_arguments(p[i], h[i], theta[i], inv_ps, h_c, inv_gap)
         gap[i] = on_gap
-        a = a_g if on_gap else a_p
-        b = 1.0 - theta[i]
-        resid[n + i] = a + b - np.sqrt(a * a + b * b)   # |a|, |b| are O(1-100): no overflow for hypot to guard
+        resid[n + i] = a + b - r
     for i in range(n):
-        a_p = p[i] * inv_ps
-        a_g = (h[i] - h_c) * inv_gap
-        a = a_g if a_g < a_p else a_p
-        b = 1.0 - theta[i]
-        r = np.sqrt(a * a + b * b)
+        on_gap, a, b, r = _fb_arguments(p[i], h[i], theta[i], inv_ps, h_c, inv_gap)
         da[i] = deg if r == 0.0 else 1.0 - a / r
         db[i] = deg if r == 0.0 else 1.0 - b / r
     dx2 = dx * dx

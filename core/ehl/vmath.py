@@ -39,9 +39,19 @@ INV_LN2 = 1.44269504088896338700e+00
 ROUND = 6755399441055744.0      # 1.5 * 2^52: x + ROUND - ROUND rounds x to an integer (|x| < 2^51)
 SQRT2 = 1.4142135623730951
 EXP_C = tuple(1.0 / math.factorial(k) for k in range(14))      # Taylor to r^13: error < 4e-18 on |r| <= ln2 / 2
-LOG_C = tuple(2.0 / (2 * k + 1) for k in range(12))             # 2 atanh(s) to s^23: error < 1e-18 on |s| <= 0.172
+# 2 atanh(s) = 2 s + s^3 q(s^2), q's coefficients 2 / (2k + 1) for k = 1..11: error < 1e-18 on |s| <= 0.172
+LOG_C = tuple(2.0 / (2 * k + 1) for k in range(1, 12))
 MANTISSA = 0x000FFFFFFFFFFFFF
 ONE_BITS = 0x3FF0000000000000
+
+
+@kernel(inline="always")
+def _horner(c, x):
+    """c[0] + c[1] x + ... + c[-1] x^(len(c) - 1) (Horner; the loop over the constant tuple unrolls)."""
+    q = c[len(c) - 1]
+    for k in range(len(c) - 2, -1, -1):
+        q = q * x + c[k]
+    return q
 
 
 @kernel(inline="always")
@@ -51,20 +61,7 @@ def exp_v(x):
     x = -708.0 if x < -708.0 else (709.0 if x > 709.0 else x)
     nf = (x * INV_LN2 + ROUND) - ROUND
     r = (x - nf * LN2_HI) - nf * LN2_LO
-    c = EXP_C
-    q = c[13] * r + c[12]
-    q = q * r + c[11]
-    q = q * r + c[10]
-    q = q * r + c[9]
-    q = q * r + c[8]
-    q = q * r + c[7]
-    q = q * r + c[6]
-    q = q * r + c[5]
-    q = q * r + c[4]
-    q = q * r + c[3]
-    q = q * r + c[2]
-    q = q * r + c[1]
-    q = q * r + c[0]
+    q = _horner(EXP_C, r)
     return q * _float_of_bits((int(nf) + 1023) << 52)
 
 
@@ -80,15 +77,5 @@ def log_v(x):
     ef = float(e + 1 if big else e)
     s = (m - 1.0) / (m + 1.0)
     s2 = s * s
-    c = LOG_C
-    q = c[11] * s2 + c[10]
-    q = q * s2 + c[9]
-    q = q * s2 + c[8]
-    q = q * s2 + c[7]
-    q = q * s2 + c[6]
-    q = q * s2 + c[5]
-    q = q * s2 + c[4]
-    q = q * s2 + c[3]
-    q = q * s2 + c[2]
-    q = q * s2 + c[1]
+    q = _horner(LOG_C, s2)
     return ef * LN2_HI + (s * (q * s2) + ef * LN2_LO + 2.0 * s)
