@@ -28,11 +28,7 @@ def fb_system(S, p, h0, theta, st: Step):
     (rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, op, dop, resid, da, db, gap) = kern.fb_fields(
         p, h, theta, m_old, float(st.inv_dt), st.ur, st.us, grid.dx, st.w, S.p_scale, CONTACT_FILM_M,
         GAP_SCALE, S.open_width, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0)
-    F = Fields()
-    F.h, F.rho, F.drho, F.eta, F.dlneta, F.etas, F.contact = h, rho, drho, eta, dlneta, etas, contact
-    F.f, F.fh, F.fp, F.m, F.carry, F.theta, F.open, F.dopen = f, fh, fp, m, m, theta, op, dop
-    F.cav = np.zeros(p.shape[0], dtype=bool)
-    return F, resid, da, db, gap
+    return fields_of(theta, h, rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, op, dop), resid, da, db, gap
 
 
 def fb_bands(S, p, F: Fields, st: Step):
@@ -293,11 +289,32 @@ def fb_newton_kernel(S, p, h0, theta, st: Step, where: str, max_iter: int):
 def solution(S, p, h0, theta, st: Step):
     """(p, h0, fields) of a converged Newton iterate: p >= 0, theta <= 1 to the Newton tolerance, the
     round-off clipped, contact nodes to the contact film."""
-    p = np.maximum(p, 0.0)
-    theta = np.minimum(theta, 1.0)
-    F = fb_system(S, p, h0, theta, st)[0]
+    grid = S.grid
+    if grid.n <= DENSE_DEFLECTION_MAX_N:     # the dense deflection (fb_system's film)
+        p = np.maximum(p, 0.0)
+        theta = np.minimum(theta, 1.0)
+        F = fb_system(S, p, h0, theta, st)[0]
+    else:
+        lb = S.lb
+        parabola = grid.x * grid.x / (2.0 * st.req)
+        p, theta, *arrays = kern.converged_fields(
+            np.ascontiguousarray(p, dtype=float), float(h0), np.ascontiguousarray(theta, dtype=float), parabola,
+            np.ascontiguousarray(st.rough, dtype=float), grid.kf, int(grid.nfft),
+            st.m_old if st.inv_dt else parabola, float(st.inv_dt), st.ur, st.us, grid.dx, st.w, S.p_scale,
+            CONTACT_FILM_M, GAP_SCALE, S.open_width, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0, lb.tau0)
+        S.n_fft += 1
+        F = fields_of(theta, *arrays)
     F.contact = F.h <= CONTACT_FILM_M * (1.0 + 1e-6)
     return p, h0, F
+
+
+def fields_of(theta, h, rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, op, dop) -> Fields:
+    """Fields of the Fischer-Burmeister system from the kernels' arrays (kernels.fb_fields' order)."""
+    F = Fields()
+    F.h, F.rho, F.drho, F.eta, F.dlneta, F.etas, F.contact = h, rho, drho, eta, dlneta, etas, contact
+    F.f, F.fh, F.fp, F.m, F.carry, F.theta, F.open, F.dopen = f, fh, fp, m, m, theta, op, dop
+    F.cav = np.zeros(theta.shape[0], dtype=bool)
+    return F
 
 
 def close_gaps(S, p, h0, st: Step, rounds: int = 10):

@@ -375,3 +375,25 @@ def close_gaps(p, h0, parabola, rough, kern, kf, nfft, h_c, rounds):
     for i in range(n):
         out[i] = p[i] + max(dp[i], 0.0)
     return out, n_fft
+
+
+@kernel()
+def converged_fields(p, h0, theta, parabola, rough, kf, nfft, m_old, inv_dt, ur, us, dx, w, p_scale, h_c,
+                     gap_scale, open_width, eta0, ln_term, z, p0, rho0, tau0):
+    """fischer_burmeister.solution's arithmetic on an FFT grid in one call: p >= 0 and theta <= 1
+    clipped, the film, then fb_fields (the same operations, so the same numbers; a step's
+    clip, film and fields from Python cost about 0.2 ms of call overhead at N 1024).
+    m_old: unused where inv_dt is 0 (any array of the grid's length).
+    Returns (p, theta, h, rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, open, dopen)."""
+    n = p.shape[0]
+    pc, tc = np.empty(n), np.empty(n)
+    for i in range(n):
+        pc[i] = max(p[i], 0.0)
+    for i in range(n):
+        tc[i] = min(theta[i], 1.0)
+    Kp, h = np.empty(n), np.empty(n)
+    film(pc, h0, parabola, rough, kf, nfft, Kp, h)
+    (rho, drho, eta, dln, etas, f, fh, fp, contact, m, op, dop, resid, da, db, gap) = fb_fields(
+        pc, h, tc, m_old, inv_dt, ur, us, dx, w, p_scale, h_c, gap_scale, open_width, eta0, ln_term, z, p0,
+        rho0, tau0)
+    return pc, tc, h, rho, drho, eta, dln, etas, f, fh, fp, contact, m, op, dop

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..exchange import PairLubrication
-from .fields import CONTACT_FILM_M, Fields, Grid, Lub, Step, smoothstep
+from .fields import CONTACT_FILM_M, Fields, Grid, Lub, Step
 from .jit import kernel
 
 # The friction sums blend boundary and film shear over FRICTION_BLEND_WIDTH h_c (Fischer-Burmeister),
@@ -115,7 +115,18 @@ def film_weight(F: Fields) -> np.ndarray:
     a smoothstep from 0 at h_c to 1 at (1 + FRICTION_BLEND_WIDTH) h_c (Fischer-Burmeister)."""
     if F.open is None:
         return (~F.contact).astype(float)
-    return smoothstep(F.h, FRICTION_BLEND_WIDTH * CONTACT_FILM_M)[0]
+    return _blend(F.h, CONTACT_FILM_M, FRICTION_BLEND_WIDTH * CONTACT_FILM_M)
+
+
+@kernel()
+def _blend(h, h_c, width):
+    """fields.smoothstep's value alone, in one pass (its numpy form was ~10 array passes a step)."""
+    out = np.empty(h.shape[0])
+    for i in range(h.shape[0]):
+        t = (h[i] - h_c) / width
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        out[i] = t * t * (3.0 - 2.0 * t)
+    return out
 
 
 def friction_forces(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, lb: Lub, face: float, form: str,
