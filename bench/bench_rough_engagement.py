@@ -11,6 +11,10 @@ config's EHL options with any TRIBODYN_BENCH_SET overrides, one thread, no profi
 CPU seconds, ms a step and the part inside the step kernel (distributive.fb_newton_krylov), Newton and
 GMRES iterations a step, the ratios to the targets, the outputs' rms and extremes (Fs, cm, asperity load
 fraction, h_min), and the iterations and times along the engagement in 14 bins of s.
+The machine's speed drifts by up to 2x within minutes on shared hosts, so the step is also printed in
+deflections: one K p by FFT at the engagement's N (grid.deflect), timed before and after the run (min of
+batches). A step's cost in deflections moves only with the code; the issue's goal of 1 ms was put as
+about 26 deflections.
 Short windows started from a steady state (bench ehl_distributive) take fewer Newton iterations than
 the developed transient film of a whole engagement; this is the figure the target is about.
 Writes docs/results/rough_engagement_<f>hz_rq<rq>[_<override>...].png (Newton iterations and ms a step
@@ -63,6 +67,23 @@ def solve(f_hz: float, rq_um: float, overrides: dict):
     return res, per, kper, clock.gmres
 
 
+def deflection_us(n: int, batches: int = 7, calls: int = 300) -> float:
+    """The machine's speed now: us for one deflection K p at N n (the FFT kernel of the Newton step), min of
+    `batches` batches."""
+    from tribodyn.core.ehl.distributive_krylov import deflect
+    from tribodyn.core.ehl.grid import Grid
+    g = Grid(1e-4, n, 2.3e11)
+    p, out = np.random.default_rng(0).random(n), np.empty(n)
+    deflect(p, g.kf, g.nfft, out)
+    best = np.inf
+    for _ in range(batches):
+        t = time.perf_counter()
+        for _ in range(calls):
+            deflect(p, g.kf, g.nfft, out)
+        best = min(best, (time.perf_counter() - t) / calls)
+    return best * 1e6
+
+
 def plot(res, per_ms, path: Path, title: str):
     import matplotlib
     matplotlib.use("Agg")
@@ -94,7 +115,10 @@ def main():
     rq_um = float(os.environ.get("TRIBODYN_BENCH_RQ", "0.66"))
     sets = [kv for kv in os.environ.get("TRIBODYN_BENCH_SET", "").split(",") if kv]
     overrides = dict(parse_override(kv) for kv in sets)
+    n_grid = load_config(None, overrides).ehl.grid_points
+    ref_before = deflection_us(n_grid)
     res, per, kper, gmres = solve(f_hz, rq_um, overrides)
+    ref_after = deflection_us(res.grid_points)
     its = np.asarray(res.newton_iterations)
     n = its.shape[0] - 1             # the steps after the first (the first holds the steady start and ramp)
     cpu, kcpu = float(per[1:].sum()), float(kper[1:].sum())
@@ -107,6 +131,10 @@ def main():
     print(f"  {nit:.2f} Newton iterations a step: {nit / TARGET_NEWTON:.2f}x the target {TARGET_NEWTON:g}; "
           f"{gmres / max(its.sum(), 1):.1f} GMRES iterations a Newton iteration; "
           f"{1e3 * kcpu / max(its[1:].sum(), 1):.3f} ms of kernel a Newton iteration")
+    ref = 0.5 * (ref_before + ref_after)
+    print(f"  machine speed: a deflection at N {res.grid_points} took {ref_before:.1f} us before the run, "
+          f"{ref_after:.1f} after; a step costs {ms * 1e3 / ref:.0f} deflections ({kms * 1e3 / ref:.0f} in the "
+          f"kernel); {TARGET_MS:g} ms a step where a deflection takes {TARGET_MS * 1e3 / (ms * 1e3 / ref):.1f} us")
     # the outputs, for comparing discretisations (grid, time step, contact open width) at a glance
     on = res.in_contact
     fs, cm, asp = res.sliding_friction_n[on], res.mesh_damping_ns_per_m[on], res.asperity_load_fraction[on]
