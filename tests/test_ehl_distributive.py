@@ -16,6 +16,7 @@ from tribodyn.core.ehl import fields as fd
 from tribodyn.core.ehl import fischer_burmeister as fbm
 from tribodyn.core.ehl import kernels as kern
 from tribodyn.core.ehl import kernels_dense as kd
+from tribodyn.core.ehl.grid import Grid
 from tribodyn.core.ehl.solver import StepSolver
 from tribodyn.core.errors import ConvergenceError
 
@@ -191,15 +192,18 @@ def test_matrix_free_operator_is_the_dense_jacobian_product(newton_state):
     m = J.shape[0]
     v = np.random.default_rng(1).standard_normal(m)
     rs = np.random.default_rng(2).random(m) + 0.5
-    y = np.empty(m)
+    y, Kdp = np.empty(m), np.empty(n)
     nfft = S.grid.nfft
     dk.jacobian_apply(v, G, s["ap"], s["ah"], s["tsub"], s["tdiag"], s["a1"], s["b1"], s["da"], s["db"], S.p_scale,
                         S.h_scale, HC, S.grid.dx / s["st"].w,
-                        dk.kernel_spectrum(S.grid.kern, nfft), nfft, rs, y)
+                        dk.kernel_spectrum(S.grid.kern, nfft), nfft, rs, y, Kdp)
     ref = rs * (J @ v)
     # per row against the row's own magnitude (rows differ by many decades): FFT round-off 1e-13
     scale = np.abs(rs[:, None] * J).max(axis=1) * np.abs(v).max()
     assert np.max(np.abs(y - ref) / scale) <= 1e-10
+    # the pressure part's deflection, which GMRES sums into the Newton step's
+    Kref = S.grid.dense @ (S.p_scale * s["b1"] * v[:n])
+    assert np.max(np.abs(Kdp - Kref)) <= 1e-12 * np.abs(Kref).max()
 
 
 def test_band_preconditioner_is_the_band_of_the_distributed_jacobian(newton_state):
@@ -256,14 +260,32 @@ def test_preconditioner_solve_and_gmres_invert_their_matrices(newton_state):
     # GMRES preconditioned by it solves the scaled Newton system to its tolerance
     J = P["rs"][:, None] * dense_jacobian(s)
     b = J @ np.random.default_rng(5).standard_normal(me + 1)
-    x = np.empty(me + 1)
+    x, Kx = np.empty(me + 1), np.empty(n)
     nfft = S.grid.nfft
-    its, ok = dk.gmres(b, x, 1e-10, dist.GMRES_MAX, dist.GMRES_CYCLES, G, s["ap"], s["ah"], s["tsub"], s["tdiag"],
-                         s["a1"], s["b1"], s["da"], s["db"], S.p_scale, S.h_scale, P["hc"], P["dxw"],
+    V, Z, H, *_, KZ = dk.workspace(S.grid.n, dist.GMRES_MAX, TUNING.distributive_band)
+    its, ok = dk.gmres(b, x, Kx, 1e-10, dist.GMRES_MAX, dist.GMRES_CYCLES, G, s["ap"], s["ah"], s["tsub"],
+                         s["tdiag"], s["a1"], s["b1"], s["da"], s["db"], S.p_scale, S.h_scale, P["hc"], P["dxw"],
                          dk.kernel_spectrum(S.grid.kern, nfft), nfft, P["rs"], P["pos"], P["cl"], P["cr"], AB, kl, ipiv, top, u,
-                         P["row"], float(P["row"] @ u), *dk.workspace(S.grid.n, dist.GMRES_MAX, TUNING.distributive_band)[:3])
+                         P["row"], float(P["row"] @ u), V, Z, H, KZ)
     assert ok and 0 < its
     assert np.linalg.norm(J @ x - b) <= 1.01e-10 * np.linalg.norm(b)
+    # the solution's deflection, summed from the Krylov vectors' (the Newton step's film takes it)
+    Kref = S.grid.dense @ (S.p_scale * s["b1"] * x[:n])
+    assert np.max(np.abs(Kx - Kref)) <= 1e-11 * np.abs(Kref).max()
+
+
+@pytest.mark.parametrize("nonzero", [0, 1, 5, 32, 33, 400])
+def test_sparse_deflection_is_the_toeplitz_product(nonzero):
+    # from x's columns up to the limit, by FFT above it: both the dense Toeplitz product
+    grid = Grid(2e-4, 512, 2.3e11)
+    rng = np.random.default_rng(nonzero)
+    x = np.zeros(grid.n)
+    x[rng.choice(grid.n, nonzero, replace=False)] = rng.standard_normal(nonzero) * 1e9
+    out = np.full(grid.n, np.nan)
+    fft = dk.deflect_sparse(x, grid.kern, grid.kf, grid.nfft, out, dist.DIRECT_DEFLECTION_MAX)
+    assert fft == (nonzero > dist.DIRECT_DEFLECTION_MAX)
+    ref = grid.dense @ x
+    assert np.max(np.abs(out - ref)) <= 1e-12 * max(np.abs(ref).max(), 1e-300)
 
 
 @pytest.mark.parametrize("rq_m, window", [(0.66e-6, (0.86, 0.875)), (0.3e-6, (0.86, 0.875)), (0.66e-6, (0.15, 0.165))])

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConvergenceError
-from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect, distribution,
+from .distributive_krylov import (band_factor, band_rows, band_solve, border, deflect_sparse, distribution,
                                   distribution_weights, film, gmres, preconditioner_band, row_scales,
                                   scaled_norm, workspace)
 from .fields import CONTACT_FILM_M
@@ -45,6 +45,9 @@ GMRES_MAX = 60       # Krylov vectors a cycle ...
 GMRES_CYCLES = 3     # ... and restarted cycles before a Newton step's linear solve counts as failed
 RTOL_MIN = 1e-7      # GMRES relative residual near convergence (its ceiling: tuning.distributive_rtol_max)
 PIVOT_THRESHOLD = 0.1  # band LU: rows exchanged only where the diagonal is below this x the column's largest (module doc)
+# the eliminated rows' particular part dp_part is nonzero only where a phi row has a residual (0-23
+# nodes a Newton step on the 3000 Hz engagement): its deflection from its columns up to this many
+DIRECT_DEFLECTION_MAX = 32
 
 
 @kernel(nogil=True)   # a whole time step: the ROS node's heartbeat thread runs meanwhile
@@ -88,7 +91,8 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     kl = 2 * band_q + 1
     dp_part, Kdp = np.empty(n), np.empty(n)
     pt, tt = np.empty(n), np.empty(n)
-    V, Z, H, AB_all, ipiv_all, top_all = work
+    Kx = np.empty(n)
+    V, Z, H, AB_all, ipiv_all, top_all, KZ = work
     for it in range(max_iter):
         ap, ah, tsub, tdiag = fb_bands(p, h, f, fh, fp, rho, drho, mm, theta, op, dop, ur, inv_dt, dx, h_c)
         G, isgap, a1, b1, a_part, t_part = reduce_system(resid, da, db, gap)
@@ -97,8 +101,7 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         # right-hand side: the residual less the particular part of the eliminated rows
         for i in range(n):
             dp_part[i] = ps * a_part[i]
-        deflect(dp_part, kf, nfft, Kdp)
-        n_sys += 1
+        n_sys += deflect_sparse(dp_part, kern, kf, nfft, Kdp, DIRECT_DEFLECTION_MAX)
         rhs = reduced_rhs(resid, ap, ah, tsub, tdiag, dp_part, Kdp, t_part, G, da, hc, dxw)
         # preconditioner
         band_rows(ap, ah, kern, tsub, tdiag, a1, b1, ps, W, Jt)
@@ -118,8 +121,8 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         # inexact Newton: loose while the steps are large, tight near convergence
         rtol = min(rtol_max, max(RTOL_MIN, 1e-2 * last))
         d = np.empty(m)
-        gits, conv = gmres(rhs * rs, d, rtol, GMRES_MAX, GMRES_CYCLES, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
-                           hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H)
+        gits, conv = gmres(rhs * rs, d, Kx, rtol, GMRES_MAX, GMRES_CYCLES, G, ap, ah, tsub, tdiag, a1, b1, da, db,
+                           ps, hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H, KZ)
         n_gm += gits
         n_sys += gits
         if not conv:
@@ -130,8 +133,10 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         dh0 = d[m - 1] * hs
         # step control (as fb_newton_dense): the cap, then backtracking on the row-scaled merit
         mx = max(np.abs(dp).max() / ps, np.abs(dth).max())
-        # K is linear: a trial's deflection is K p + lam K dp, one FFT a Newton step instead of one a trial
-        deflect(dp, kf, nfft, Kstep)
+        # K is linear: a trial's deflection is K p + lam K dp, and K dp = K (p_H b1 d) + K dp_part, the
+        # first summed by GMRES from its Krylov vectors' deflections: no FFT of its own
+        for i in range(n):
+            Kstep[i] = Kx[i] + Kdp[i]
         lam = 1.0 if mx < cap else cap / mx
         gap0 = gap.copy()
         merits[it] = scaled_norm(resid, rsm)

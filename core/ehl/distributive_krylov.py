@@ -11,11 +11,13 @@ from .jit import kernel
 
 
 def workspace(n: int, maxit: int, band_q: int):
-    """(V, Z, H, AB, ipiv, top): the step kernel's arrays for a grid of n nodes (m <= 2 n + 1
-    unknowns), allocated once a solver instead of once a Newton step."""
+    """(V, Z, H, AB, ipiv, top, KZ): the step kernel's arrays for a grid of n nodes (m <= 2 n + 1
+    unknowns), allocated once a solver instead of once a Newton step. KZ[j]: the deflection part
+    of the operator applied to Z[j] (gmres)."""
     kl = 2 * band_q + 1
     return (np.empty((maxit + 1, 2 * n + 1)), np.empty((maxit, 2 * n + 1)), np.zeros((maxit + 1, maxit)),
-            np.empty((2 * n, 3 * kl + 1)), np.empty(2 * n, np.int64), np.empty(2 * n, np.int64))
+            np.empty((2 * n, 3 * kl + 1)), np.empty(2 * n, np.int64), np.empty(2 * n, np.int64),
+            np.empty((maxit, n)))
 
 
 def kernel_spectrum(kern: np.ndarray, nfft: int) -> np.ndarray:
@@ -107,6 +109,28 @@ def deflect(p, kf, nfft, out):
     y = np.fft.irfft(X, nfft)
     for i in range(n):
         out[i] = y[i]
+
+
+@kernel()
+def deflect_sparse(x, kern, kf, nfft, out, max_direct):
+    """out = K x: from x's nonzero columns where it has at most max_direct of them (exact, and a few
+    columns cost less than the FFT), else by deflect. Returns whether the FFT ran."""
+    n = x.shape[0]
+    count = 0
+    for i in range(n):
+        count += x[i] != 0.0
+    if count > max_direct:
+        deflect(x, kf, nfft, out)
+        return True
+    out[:] = 0.0
+    for j in range(n):
+        xj = x[j]
+        if xj != 0.0:
+            for i in range(j):
+                out[i] += kern[j - i] * xj
+            for i in range(j, n):
+                out[i] += kern[i - j] * xj
+    return False
 
 
 @kernel()
@@ -285,32 +309,30 @@ def _backward_columns(AB, kv, top, b, j1):
 # the Newton system of one iterate (unknowns t (n), w (the k gap-branch nodes G), z = dh0 / h_s)
 
 @kernel()
-def jacobian_apply(v, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, y):
-    """y = rs * (J v), J the reduced Newton matrix (gmres.fb_operator), K by FFT."""
+def jacobian_apply(v, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, y, Kdp):
+    """y = rs * (J v), J the reduced Newton matrix (gmres.fb_operator), K by FFT; Kdp gets the
+    deflection K dp of the pressure part dp = p_H b1 v[:n] (gmres sums them into the step's)."""
     n = ap.shape[1]
     k = G.shape[0]
-    z = v[n + k]
+    zh = v[n + k] * hs
     dp = np.empty(n)
-    Kdp = np.empty(n)
     for i in range(n):
         dp[i] = ps * b1[i] * v[i]
     deflect(dp, kf, nfft, Kdp)
     sdp = total(dp)
     for i in range(n):
-        Kdp[i] += z * hs
-    for i in range(n):
-        acc = ap[1, i] * dp[i] + ah[1, i] * Kdp[i] + tdiag[i] * a1[i] * v[i]
+        acc = ap[1, i] * dp[i] + ah[1, i] * (Kdp[i] + zh) + tdiag[i] * a1[i] * v[i]
         if i > 0:
-            acc += ap[0, i] * dp[i - 1] + ah[0, i] * Kdp[i - 1] + tsub[i] * a1[i - 1] * v[i - 1]
+            acc += ap[0, i] * dp[i - 1] + ah[0, i] * (Kdp[i - 1] + zh) + tsub[i] * a1[i - 1] * v[i - 1]
         if i < n - 1:
-            acc += ap[2, i] * dp[i + 1] + ah[2, i] * Kdp[i + 1]
+            acc += ap[2, i] * dp[i + 1] + ah[2, i] * (Kdp[i + 1] + zh)
         y[i] = acc
     for r in range(k):
         g = G[r]
         y[g] += tdiag[g] * v[n + r]
         if g + 1 < n:
             y[g + 1] += tsub[g + 1] * v[n + r]
-        y[n + r] = da[g] / hc * Kdp[g] - db[g] * v[n + r]
+        y[n + r] = da[g] / hc * (Kdp[g] + zh) - db[g] * v[n + r]
     y[n + k] = dxw * sdp
     for i in range(n + k + 1):
         y[i] *= rs[i]
@@ -513,32 +535,43 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, out):
 
 
 @kernel()
-def krylov_update(H, g, Z, done, m, x):
-    """x += Z[:done]^T y, y the least-squares solution of GMRES's triangular system H[:done, :done]
-    y = g[:done] (after the Givens rotations), by back substitution."""
+def krylov_coefficients(H, g, done):
+    """y, the least-squares solution of GMRES's triangular system H[:done, :done] y = g[:done]
+    (after the Givens rotations), by back substitution."""
     y = np.zeros(done)
     for i in range(done - 1, -1, -1):
         s = g[i]
         for l in range(i + 1, done):
             s -= H[i, l] * y[l]
         y[i] = s / H[i, i]
+    return y
+
+
+@kernel()
+def krylov_update(H, g, Z, done, m, x):
+    """x += Z[:done]^T y, y = krylov_coefficients(H, g, done)."""
+    y = krylov_coefficients(H, g, done)
     for i in range(done):
         for l in range(m):
             x[l] += y[i] * Z[i, l]
 
 
 @kernel()
-def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
-          pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H):
+def gmres(b, x, Kx, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs,
+          pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H, KZ):
     """Right-preconditioned restarted GMRES(maxit) from x = 0 (modified Gram-Schmidt, Givens rotations).
-    V (maxit + 1 rows), Z (maxit rows) of at least len(b) columns and H (maxit + 1, maxit): workspace
-    (workspace(); allocated once: fresh arrays of this size cost ~70 us of page faults a call).
+    V (maxit + 1 rows), Z (maxit rows) of at least len(b) columns, H (maxit + 1, maxit) and KZ (maxit
+    rows of n): workspace (workspace(); allocated once: fresh arrays of this size cost ~70 us of page
+    faults a call). Kx gets K (p_H b1 x[:n]), the solution's deflection, summed from the operator's
+    deflections of the Krylov vectors (the step's film without an FFT of its own).
     Returns (iterations, converged to |b - J x| <= rtol |b|)."""
     m = b.shape[0]
+    n = ap.shape[1]
     cs, sn, g = np.zeros(maxit), np.zeros(maxit), np.zeros(maxit + 1)
     w = np.empty(m)
     r = b.copy()
     x[:] = 0.0
+    Kx[:] = 0.0
     bnorm = np.sqrt(dot(b, b, m))
     if bnorm == 0.0:
         return 0, True
@@ -555,7 +588,7 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
         done = 0
         for j in range(maxit):
             precondition(V[j], G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, Z[j])
-            jacobian_apply(Z[j], G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w)
+            jacobian_apply(Z[j], G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w, KZ[j])
             for i in range(j + 1):
                 h = dot(w, V[i], m)
                 H[i, j] = h
@@ -583,11 +616,17 @@ def gmres(b, x, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps,
             its += 1
             if abs(g[j + 1]) <= rtol * bnorm or hn == 0.0:
                 break
-        krylov_update(H, g, Z, done, m, x)
+        y = krylov_coefficients(H, g, done)
+        for i in range(done):
+            for l in range(m):
+                x[l] += y[i] * Z[i, l]
+        for i in range(done):
+            for l in range(n):
+                Kx[l] += y[i] * KZ[i, l]
         if done and abs(g[done]) <= rtol * bnorm:
             return its, True
         # restart from the true residual
-        jacobian_apply(x, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w)
+        jacobian_apply(x, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, kf, nfft, rs, w, Kx)
         for l in range(m):
             r[l] = b[l] - w[l]
     return its, np.sqrt(dot(r, r, m)) <= rtol * bnorm
