@@ -29,11 +29,14 @@ from tribodyn.core.threads import one_blas_thread
 
 one_blas_thread()
 
+import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
 from tribodyn.core import ehl  # noqa: E402
 from tribodyn.core.config import Roughness, load_config, parse_override  # noqa: E402
 from tribodyn.core.ehl import distributive as ehl_distributive  # noqa: E402
+from tribodyn.core.ehl.distributive_krylov import deflect  # noqa: E402
+from tribodyn.core.ehl.grid import Grid  # noqa: E402
 
 from bench.bench_ehl_distributive import _Counter  # noqa: E402  (the kernel's CPU and iterations)
 
@@ -67,19 +70,22 @@ def solve(f_hz: float, rq_um: float, overrides: dict):
     return res, per, kper, clock.gmres
 
 
+@nb.njit(cache=True)
+def _deflections(p, kf, nfft, out, calls):
+    for _ in range(calls):
+        deflect(p, kf, nfft, out)
+
+
 def deflection_us(n: int, batches: int = 7, calls: int = 300) -> float:
-    """The machine's speed now: us for one deflection K p at N n (the FFT kernel of the Newton step), min of
-    `batches` batches."""
-    from tribodyn.core.ehl.distributive_krylov import deflect
-    from tribodyn.core.ehl.grid import Grid
+    """The machine's speed now: us for one deflection K p at N n (the step kernel's FFT, called from
+    compiled code as the kernel calls it), min of `batches` batches."""
     g = Grid(1e-4, n, 2.3e11)
     p, out = np.random.default_rng(0).random(n), np.empty(n)
-    deflect(p, g.kf, g.nfft, out)
+    _deflections(p, g.kf, g.nfft, out, 1)
     best = np.inf
     for _ in range(batches):
         t = time.perf_counter()
-        for _ in range(calls):
-            deflect(p, g.kf, g.nfft, out)
+        _deflections(p, g.kf, g.nfft, out, calls)
         best = min(best, (time.perf_counter() - t) / calls)
     return best * 1e6
 
@@ -134,7 +140,8 @@ def main():
     ref = 0.5 * (ref_before + ref_after)
     print(f"  machine speed: a deflection at N {res.grid_points} took {ref_before:.1f} us before the run, "
           f"{ref_after:.1f} after; a step costs {ms * 1e3 / ref:.0f} deflections ({kms * 1e3 / ref:.0f} in the "
-          f"kernel); {TARGET_MS:g} ms a step where a deflection takes {TARGET_MS * 1e3 / (ms * 1e3 / ref):.1f} us")
+          f"kernel): {TARGET_MS:g} ms a step where a deflection takes {TARGET_MS * 1e3 / (ms * 1e3 / ref):.1f} us "
+          f"(if the whole step speeds up with it)")
     # the outputs, for comparing discretisations (grid, time step, contact open width) at a glance
     on = res.in_contact
     fs, cm, asp = res.sliding_friction_n[on], res.mesh_damping_ns_per_m[on], res.asperity_load_fraction[on]
