@@ -1036,31 +1036,39 @@ def test_active_set_krylov_kernel_solves_the_bordered_newton_system():
 
 @pytest.mark.parametrize("rq_m", [0.0, 0.66e-6])
 def test_friction_kernel_is_the_numpy_sums(rq_m, monkeypatch):
-    # results.friction_forces sums cm, Fs, Fr, F1, F2 and the friction power in one numba pass; the
-    # numpy form (tests/ehl_reference) is the reference: the smooth (active set: w 0 or 1) and the
-    # rough (Fischer-Burmeister: smoothstep weights, asperity contacts) states of a window, both
-    # film-shear forms. Measured: 2e-15 relative; asserted 1e-12 (summation order only)
+    # results.step_outputs sums cm, Fs, Fr, F1, F2, the friction power and the step's summary (asperity
+    # load fraction, h_min, p_max) in one numba pass; the numpy forms (tests/ehl_reference, and the
+    # summary's below) are the reference: the smooth (active set: w 0 or 1) and the rough
+    # (Fischer-Burmeister: smoothstep weights, asperity contacts) states of a window, both film-shear
+    # forms. Measured: 2e-15 relative; asserted 1e-12 (summation order only)
     from tribodyn.core.ehl import engagement as eng
     from tribodyn.core.ehl import results as res
     seen = []
 
     def spy(*a):
         seen.append(a)
-        return res.friction_forces(*a)
-    monkeypatch.setattr(eng, "friction_forces", spy)
+        return res.step_outputs(*a)
+    monkeypatch.setattr(eng, "step_outputs", spy)
     kin = ehl.example_kinematics(3000.0, window=(0.86, 0.875), points=11)
-    ehl.solve_engagement(kin, LUB90, Roughness.from_rq(rq_m) if rq_m else Roughness(), GEAR,
-                         EHLOptions(grid_points=256, max_dx_m=3e-6))
+    result = ehl.solve_engagement(kin, LUB90, Roughness.from_rq(rq_m) if rq_m else Roughness(), GEAR,
+                                  EHLOptions(grid_points=256, max_dx_m=3e-6))
     assert len(seen) >= 5
     for a in seen:
-        # the engagement passes the film weight it also uses for the asperity load share: the state's own
-        assert len(a) == 10 and np.array_equal(a[9], res.film_weight(a[1]))
+        p, F = a[0], a[1]
+        w = res.film_weight(F)
         for form in ("paper", "eyring"):
-            got = res.friction_forces(*a[:8], form)
-            assert got == res.friction_forces(*a[:8], form, a[9])
+            got = res.step_outputs(*a[:8], form)
+            assert got[:6] == res.friction_forces(*a[:8], form) == res.friction_forces(*a[:8], form, w)
             ref = friction_forces_reference(*a[:8], form)
             for g, r, name in zip(got, ref, ("cm", "fs", "fr", "f1", "f2", "power")):
                 assert abs(g - r) <= 1e-12 * max(abs(r), 1e-300), (name, form, g, r)
+        # the asperity share of the load: the contact nodes (active set) or the closed part 1 - w
+        closed = F.contact if F.open is None else 1.0 - w
+        assert got[6] == pytest.approx(np.sum(closed * p) / p.sum(), rel=1e-12, abs=1e-300)
+        assert got[7] == F.h[p > 0].min() and got[8] == p.max()
+    # the engagement's arrays hold them
+    on = np.nonzero(result.in_contact)[0]
+    assert np.array_equal(result.p_max_pa[on[-1]], seen[-1][0].max())
     if rq_m:
         F = seen[-1][1]
         assert np.any((F.h > ehl.CONTACT_FILM_M * 1.001) & (F.h < ehl.CONTACT_FILM_M * 1.1)), "no blended node"

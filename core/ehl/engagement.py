@@ -17,7 +17,7 @@ from .discretization import (NO_CONTACT_LOAD_FRACTION, ROUGH_CONVERGED_DX_M, TRA
                              options_key, time_grid, travel)
 from .fields import Lub, Step
 from .grid import Grid
-from .results import EngagementDiscretization, EngagementResult, EngagementStates, film_weight, friction_forces
+from .results import EngagementDiscretization, EngagementResult, EngagementStates, step_outputs
 from .solver import StepSolver
 from .steady import initial_guess
 from .tuning import DEFAULT_TUNING, EHLTuning
@@ -256,6 +256,7 @@ class _Engagement:
         splits = np.zeros(nt, dtype=int)
         cav = theta = None
         snap_idx = np.unique(np.linspace(0, nt - 1, snapshots).round().astype(int)) if snapshots > 0 else np.zeros(0, int)
+        snap_set = set(snap_idx.tolist())
         snap_p, snap_h = [], []
         ph_ref = float(hertz.max_pressure(max(wmax, 1e-9), float(REQ.max()), self.ep))
         solver = step_solver(grid, self.lb, ph_ref, self.amax * self.amax / float(REQ.max()), self.options.linear_solver,
@@ -275,7 +276,7 @@ class _Engagement:
             where = f"time step {k} (t = {t[k]:.6e} s)"
             if not contact_on[k]:
                 p, m_prev, cav, theta, m_prev2 = None, None, None, None, None
-                if k in snap_idx:
+                if k in snap_set:
                     snap_p.append(np.zeros(grid.n))
                     snap_h.append(np.full(grid.n, np.nan))
                 if progress is not None:
@@ -309,20 +310,13 @@ class _Engagement:
             m_prev2 = m_prev if (m_prev is not None and regular and k > 0 and contact_on[k - 1]) else None
             m_prev, cav, theta = F.carry, F.cav, F.theta
             iters[k] = its
-            w_film = film_weight(F)
-            cm, fs, fr, f1, f2, pw = friction_forces(p, F, st, self.U1k[k], self.U2k[k], grid, self.lb, self.face,
-                                                     self.options.friction_form, w_film)
-            out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k] = cm, fs, fr, f1, f2, pw
-            tot = p.sum()
-            # asperity share of the load: contact nodes (active set) or the closed part 1 - openness (FB)
-            closed = F.contact if F.open is None else 1.0 - w_film
-            out["ale"][k] = np.sum(closed * p) / tot if tot > 0 else 0.0
+            # friction, the asperity load share (contact nodes, or the closed part 1 - film weight), h_min, p_max
+            (out["cm"][k], out["fs"][k], out["fr"][k], out["f1"][k], out["f2"][k], out["power"][k], out["ale"][k],
+             hmin[k], pmax[k]) = step_outputs(p, F, st, self.U1k[k], self.U2k[k], grid, self.lb, self.face,
+                                              self.options.friction_form)
             out["lbe"][k] = eload
-            press = p > 0
-            hmin[k] = F.h[press].min() if press.any() else np.nan
             hcen[k] = float(np.interp(0.0, grid.x, F.h))
-            pmax[k] = p.max()
-            if k in snap_idx:
+            if k in snap_set:
                 snap_p.append(p.copy())
                 snap_h.append(F.h.copy())
             if progress is not None:

@@ -140,14 +140,23 @@ def friction_forces(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, 
     to a contact (the switch from viscous to boundary shear at one node changed Fs by 50 % for a
     1e-8 load change, measured on a rough window). The film shear is eta* du / h ("paper", Eq. 7-8)
     or tau0 asinh(eta du / (tau0 h)) ("eyring"), h held at h_c or above; the rolling shear h/2 dp/dx."""
+    return step_outputs(p, F, st, u1k, u2k, grid, lb, face, form, weight)[:6]
+
+
+def step_outputs(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, lb: Lub, face: float, form: str,
+                 weight: np.ndarray | None = None):
+    """friction_forces' six figures and the rest of a solved step's summary in one pass: (cm, Fs, Fr,
+    F1, F2, friction power, asperity load fraction, h_min over the nodes with p > 0 (nan if none),
+    p_max). The asperity load fraction is the load share of the closed part 1 - w of each node
+    (active set: the contact nodes; Fischer-Burmeister: 1 - film_weight)."""
     w = film_weight(F) if weight is None else weight
-    return _friction_sums(np.ascontiguousarray(p, dtype=float), F.h, F.contact, F.etas, F.eta, w,
-                          grid.dx * face, 1.0 / grid.dx, st.u1, st.u2, u1k, u2k, lb.mu_b, lb.tau0, form == "eyring")
+    return _step_sums(np.ascontiguousarray(p, dtype=float), F.h, F.contact, F.etas, F.eta, w,
+                      grid.dx * face, 1.0 / grid.dx, st.u1, st.u2, u1k, u2k, lb.mu_b, lb.tau0, form == "eyring")
 
 
 @kernel()
-def _friction_sums(p, h_film, contact, etas, eta, w, area, inv_dx, u1, u2, u1k, u2k, mu_b, tau0, eyring):
-    """friction_forces' sums in one pass (a step's ~25 numpy calls cost 0.3 ms; the reference numpy
+def _step_sums(p, h_film, contact, etas, eta, w, area, inv_dx, u1, u2, u1k, u2k, mu_b, tau0, eyring):
+    """step_outputs' sums in one pass (a step's ~35 numpy calls cost 0.3-0.5 ms; the reference numpy
     form is tests/ehl_reference.friction_forces_reference). dp/dx as np.gradient: central inside,
     one-sided at the ends."""
     n = p.shape[0]
@@ -155,7 +164,16 @@ def _friction_sums(p, h_film, contact, etas, eta, w, area, inv_dx, u1, u2, u1k, 
     du_k, du = u2k - u1k, u2 - u1
     sk, sg = np.sign(du_k), np.sign(du)
     cm = fs = roll_sum = tc = tb_sum = power = 0.0
+    load = closed = 0.0
+    h_min, p_max = np.inf, -np.inf
     for i in range(n):
+        pi = p[i]
+        load += pi
+        closed += (1.0 - w[i]) * pi
+        if pi > 0.0 and h_film[i] < h_min:
+            h_min = h_film[i]
+        if pi > p_max:
+            p_max = pi
         hi = hc if contact[i] else h_film[i]
         if hi < hc:
             hi = hc
@@ -183,4 +201,4 @@ def _friction_sums(p, h_film, contact, etas, eta, w, area, inv_dx, u1, u2, u1k, 
         # power dissipated, node by node: tau at the surfaces times their velocities
         power += wi * (cv + roll) * u2 - wi * (cv - roll) * u1 + wbi * tb * du
     return (area * cm, area * fs, area * roll_sum, area * (tc - roll_sum + tb_sum), area * (tc + roll_sum + tb_sum),
-            area * power)
+            area * power, closed / load if load > 0.0 else 0.0, h_min if h_min < np.inf else np.nan, p_max)
