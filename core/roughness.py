@@ -63,6 +63,27 @@ def periodic_interp(z, xi0, spacing, xi):
     return out
 
 
+@nb.njit(cache=True)
+def composite_at(z1, xi0_1, spacing_1, travel_1, offset_1, z2, xi0_2, spacing_2, travel_2, offset_2, x):
+    """S1 + S2 at x: profile j (heights z_j at xi0_j + k spacing_j, periodic_interp) at its material
+    points xi = x - travel_j + offset_j, both in one pass (every step of an engagement: two Profile.at
+    calls and their array set-up cost more than the interpolation; the same sums)."""
+    n1, n2 = z1.shape[0], z2.shape[0]
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        s = ((x[i] - travel_1) + offset_1 - xi0_1) / spacing_1
+        f = np.floor(s)
+        w = s - f
+        j = int(f) % n1
+        a = (1.0 - w) * z1[j] + w * z1[(j + 1) % n1]
+        s = ((x[i] - travel_2) + offset_2 - xi0_2) / spacing_2
+        f = np.floor(s)
+        w = s - f
+        j = int(f) % n2
+        out[i] = a + ((1.0 - w) * z2[j] + w * z2[(j + 1) % n2])
+    return out
+
+
 @dataclass(frozen=True)
 class Profile:
     """Heights z [m] at xi = xi0 + k * spacing (material coordinate of one surface)."""

@@ -916,6 +916,16 @@ def test_profile_moves_with_its_surface():
         assert np.std(a[k]) > 0.3 * rq and np.std(a[k + 1][1:] - a[k][:-1]) > 0.3 * rq, k
 
 
+def test_composite_roughness_is_the_two_profiles_sum():
+    # the engagement samples S1 + S2 by one kernel (roughness.composite_at): the same numbers as the
+    # two profiles' own interpolation at xi = x - travel + offset, beyond the traces too (periodic)
+    p1, p2 = rgh.surface_profiles(Roughness.from_rq(0.66e-6), 2e-4, 0.73e-6)
+    x = np.linspace(0.0, 3e-4, 1024)
+    for t1, t2, o1, o2 in [(0.0, 0.0, 1e-5, 2e-5), (1.3e-6, 2.7e-6, 4e-5, 5e-5), (3.1e-4, 1.7e-4, 2e-5, 1e-5)]:
+        got = rgh.composite_at(p1.z_m, p1.xi0_m, p1.spacing_m, t1, o1, p2.z_m, p2.xi0_m, p2.spacing_m, t2, o2, x)
+        assert np.array_equal(got, p1.at(x - t1 + o1) + p2.at(x - t2 + o2))
+
+
 def test_csv_trace_resampled(tmp_path):
     x = np.linspace(0, 2e-3, 801)
     z = 0.4e-6 * np.sin(2 * np.pi * x / 50e-6) + 1e-6

@@ -12,7 +12,7 @@ from .. import hertz
 from ..config import EHLOptions, GearPair, LubricantState, Roughness
 from ..errors import ConvergenceError, InputError
 from ..exchange import PairKinematics
-from ..roughness import surface_profiles
+from ..roughness import composite_at, surface_profiles
 from .discretization import (NO_CONTACT_LOAD_FRACTION, ROUGH_CONVERGED_DX_M, TRAVEL_MARGIN, discretization_fits,
                              options_key, time_grid, travel)
 from .fields import Lub, Step
@@ -134,7 +134,9 @@ class _Engagement:
         if self.profiles is None:
             return np.zeros(self.grid.n)
         # surface j's material point under x after travelling X_j: xi = x - x_left - X_j + off_j >= 0
-        return self.profiles[0].at(self.x_rel - x1 + self.off1) + self.profiles[1].at(self.x_rel - x2 + self.off2)
+        a, b = self.profiles
+        return composite_at(a.z_m, a.xi0_m, a.spacing_m, float(x1), self.off1, b.z_m, b.xi0_m, b.spacing_m,
+                            float(x2), self.off2, self.x_rel)
 
     def full_step(self, k, m_prev, m_prev2):
         """The unsplit step k - 1 -> k (BDF2 squeeze when two previous steps exist)."""
