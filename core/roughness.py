@@ -48,39 +48,35 @@ SYNTHETIC_SPACING_M = 0.25e-6   # synthetic profiles are generated at this spaci
 MAX_TRACE_SPAN_M = 0.1
 
 
+@nb.njit(cache=True, inline="always")
+def _height(z, xi0, spacing, xi):
+    """z (heights at xi0 + k spacing) linearly interpolated at one xi, periodic beyond the trace."""
+    n = z.shape[0]
+    s = (xi - xi0) / spacing
+    f = np.floor(s)
+    w = s - f
+    j = int(f) % n
+    return (1.0 - w) * z[j] + w * z[(j + 1) % n]
+
+
 @nb.njit(cache=True)
 def periodic_interp(z, xi0, spacing, xi):
-    """z (heights at xi0 + k spacing) linearly interpolated at xi, periodic beyond the trace (twice a
-    rough time step on the whole grid: one call instead of ten array passes)."""
-    n = z.shape[0]
+    """z (heights at xi0 + k spacing) linearly interpolated at xi, periodic beyond the trace."""
     out = np.empty(xi.shape[0])
     for i in range(xi.shape[0]):
-        s = (xi[i] - xi0) / spacing
-        f = np.floor(s)
-        w = s - f
-        j = int(f) % n
-        out[i] = (1.0 - w) * z[j] + w * z[(j + 1) % n]
+        out[i] = _height(z, xi0, spacing, xi[i])
     return out
 
 
 @nb.njit(cache=True)
 def composite_at(z1, xi0_1, spacing_1, travel_1, offset_1, z2, xi0_2, spacing_2, travel_2, offset_2, x):
-    """S1 + S2 at x: profile j (heights z_j at xi0_j + k spacing_j, periodic_interp) at its material
-    points xi = x - travel_j + offset_j, both in one pass (every step of an engagement: two Profile.at
-    calls and their array set-up cost more than the interpolation; the same sums)."""
-    n1, n2 = z1.shape[0], z2.shape[0]
+    """S1 + S2 at x: profile j (periodic_interp's heights) at its material points
+    xi = x - travel_j + offset_j, both in one pass (every step of an engagement: two Profile.at calls
+    and their array set-up cost more than the interpolation; the same sums)."""
     out = np.empty(x.shape[0])
     for i in range(x.shape[0]):
-        s = ((x[i] - travel_1) + offset_1 - xi0_1) / spacing_1
-        f = np.floor(s)
-        w = s - f
-        j = int(f) % n1
-        a = (1.0 - w) * z1[j] + w * z1[(j + 1) % n1]
-        s = ((x[i] - travel_2) + offset_2 - xi0_2) / spacing_2
-        f = np.floor(s)
-        w = s - f
-        j = int(f) % n2
-        out[i] = a + ((1.0 - w) * z2[j] + w * z2[(j + 1) % n2])
+        out[i] = (_height(z1, xi0_1, spacing_1, (x[i] - travel_1) + offset_1)
+                  + _height(z2, xi0_2, spacing_2, (x[i] - travel_2) + offset_2))
     return out
 
 
