@@ -13,8 +13,10 @@ GMRES iterations a step, the ratios to the targets, the outputs' rms and extreme
 fraction, h_min), and the iterations and times along the engagement in 14 bins of s.
 The machine's speed drifts by up to 2x within minutes on shared hosts, so the step is also printed in
 deflections: one K p by FFT at the engagement's N (the step kernel's, called from compiled code), timed
-before and after the run (min of batches). A step's cost in deflections moves only with the code; the issue's goal of 1 ms was put as
-about 26 deflections.
+before and after the run (min of batches). A rough guide only: the FFT and the rest of the step do not
+slow down alike (the same code measured 312-435 deflections a step within one hour); only interleaved
+replays of the same kernel calls compare code reliably. The issue's goal of 1 ms was put as about 26
+deflections.
 Short windows started from a steady state (bench ehl_distributive) take fewer Newton iterations than
 the developed transient film of a whole engagement; this is the figure the target is about.
 Writes docs/results/rough_engagement_<f>hz_rq<rq>[_<override>...].png (Newton iterations and ms a step
