@@ -515,22 +515,43 @@ def precondition(v, G, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, out):
     k = G.shape[0]
     me = n + k
     work = np.empty(me)
-    # unsigned indices for the scatter and gather through pos (as in preconditioner_band)
-    for i in range(n):
-        work[nb.uint64(pos[i])] = v[i]
-    for r in range(k):
-        work[nb.uint64(pos[G[r]] + 1)] = v[n + r]
+    # The expanded ordering in segments: the nodes after gap node r - 1 up to gap node r sit at
+    # pos[i] = i + r (G ascending), gap node r's w right after it. Scatter and gather run over each
+    # segment's contiguous slices (through pos a node at a time they were half the time of this
+    # function); the nodes next to a w place are gathered through pos after (the same arithmetic).
+    a = 0
+    for r in range(k + 1):
+        b = G[r] + 1 if r < k else n
+        dst, src = work[a + r:b + r], v[a:b]
+        for i in range(b - a):
+            dst[i] = src[i]
+        if r < k:
+            work[G[r] + r + 1] = v[n + r]
+        a = b
     band_solve(AB, me, kl, kl, ipiv, top, work)
     z = (dot(row, work, me) - v[me]) / row_u
     for i in range(me):
         work[i] -= z * u[i]
-    out[0] = work[nb.uint64(pos[0])]
-    out[n - 1] = work[nb.uint64(pos[n - 1])]
-    for i in range(1, n - 1):          # cl and cr are 0 at the ends (distribution_weights)
-        out[i] = (work[nb.uint64(pos[i])] - cl[i] * work[nb.uint64(pos[i - 1])]
-                  - cr[i] * work[nb.uint64(pos[i + 1])])
+    a = 0
+    for r in range(k + 1):
+        b = G[r] + 1 if r < k else n
+        lo, hi = max(a, 1), min(b, n - 1)            # cl and cr are 0 at the ends (distribution_weights)
+        if hi > lo:
+            cnt = hi - lo
+            dst, c_l, c_r = out[lo:hi], cl[lo:hi], cr[lo:hi]
+            w0, wm, wp = work[lo + r:hi + r], work[lo + r - 1:hi + r - 1], work[lo + r + 1:hi + r + 1]
+            for i in range(cnt):
+                dst[i] = w0[i] - c_l[i] * wm[i] - c_r[i] * wp[i]
+        a = b
+    # the segments' ends, whose neighbour is across a w place, and the grid's ends
+    out[0] = work[pos[0]]
+    out[n - 1] = work[pos[n - 1]]
     for r in range(k):
-        out[n + r] = work[nb.uint64(pos[G[r]] + 1)]
+        for i in (G[r], G[r] + 1):
+            if 0 < i < n - 1:
+                out[i] = work[pos[i]] - cl[i] * work[pos[i - 1]] - cr[i] * work[pos[i + 1]]
+    for r in range(k):
+        out[n + r] = work[G[r] + r + 1]
     out[me] = z
 
 
