@@ -320,7 +320,13 @@ def jacobian_apply(v, G, ap, ah, tsub, tdiag, a1, b1, da, db, ps, hs, hc, dxw, k
         dp[i] = ps * b1[i] * v[i]
     deflect(dp, kf, nfft, Kdp)
     sdp = total(dp)
-    for i in range(n):
+    # the interior rows without the end tests, so that the loop vectorises; the end rows after
+    for i in range(1, n - 1):
+        acc = ap[1, i] * dp[i] + ah[1, i] * (Kdp[i] + zh) + tdiag[i] * a1[i] * v[i]
+        acc += ap[0, i] * dp[i - 1] + ah[0, i] * (Kdp[i - 1] + zh) + tsub[i] * a1[i - 1] * v[i - 1]
+        acc += ap[2, i] * dp[i + 1] + ah[2, i] * (Kdp[i + 1] + zh)
+        y[i] = acc
+    for i in (0, n - 1):
         acc = ap[1, i] * dp[i] + ah[1, i] * (Kdp[i] + zh) + tdiag[i] * a1[i] * v[i]
         if i > 0:
             acc += ap[0, i] * dp[i - 1] + ah[0, i] * (Kdp[i - 1] + zh) + tsub[i] * a1[i - 1] * v[i - 1]
