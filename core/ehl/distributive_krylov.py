@@ -576,11 +576,12 @@ def krylov_coefficients(H, g, done):
 
 @kernel()
 def krylov_update(H, g, Z, done, m, x):
-    """x += Z[:done]^T y, y = krylov_coefficients(H, g, done)."""
+    """x += Z[:done]^T y, y = krylov_coefficients(H, g, done); returns y."""
     y = krylov_coefficients(H, g, done)
     for i in range(done):
         for l in range(m):
             x[l] += y[i] * Z[i, l]
+    return y
 
 
 @kernel()
@@ -643,10 +644,7 @@ def gmres(b, x, Kx, rtol, maxit, cycles, G, ap, ah, tsub, tdiag, a1, b1, da, db,
             its += 1
             if abs(g[j + 1]) <= rtol * bnorm or hn == 0.0:
                 break
-        y = krylov_coefficients(H, g, done)
-        for i in range(done):
-            for l in range(m):
-                x[l] += y[i] * Z[i, l]
+        y = krylov_update(H, g, Z, done, m, x)
         for i in range(done):
             for l in range(n):
                 Kx[l] += y[i] * KZ[i, l]

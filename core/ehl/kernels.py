@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .distributive_krylov import deflect, film, total
+from .distributive_krylov import deflect_sparse, film, total
 from .jit import kernel
 from .vmath import exp_v, log_v
 
@@ -350,16 +350,7 @@ def close_gaps(p, h0, parabola, rough, kern, kf, nfft, h_c, rounds):
         for a in range(k):
             dp[A[a]] = dA[a]
             leave = leave or dA[a] < 0.0
-        if k <= DIRECT_DEFLECTION_MAX_K:
-            # K dp from its k columns: exact, and cheaper than the FFT for a few contacts
-            for i in range(n):
-                v = 0.0
-                for a in range(k):
-                    v += kern[abs(i - A[a])] * dA[a]
-                Kd[i] = v
-        else:
-            deflect(dp, kf, nfft, Kd)
-            n_fft += 1
+        n_fft += deflect_sparse(dp, kern, kf, nfft, Kd, DIRECT_DEFLECTION_MAX_K)
         join = False
         for i in range(1, n - 1):
             if not act[i] and h[i] + Kd[i] < h_c * (1.0 - 1e-9):
@@ -381,8 +372,8 @@ def close_gaps(p, h0, parabola, rough, kern, kf, nfft, h_c, rounds):
 def converged_fields(p, h0, theta, parabola, rough, kf, nfft, m_old, inv_dt, ur, us, dx, w, p_scale, h_c,
                      gap_scale, open_width, eta0, ln_term, z, p0, rho0, tau0):
     """fischer_burmeister.solution's arithmetic on an FFT grid in one call: p >= 0 and theta <= 1
-    clipped, the film, then fb_fields (the same operations, so the same numbers; a step's
-    clip, film and fields from Python cost about 0.2 ms of call overhead at N 1024).
+    clipped, the film, then fb_fields (the same operations, so the same numbers; one call instead of
+    numpy's clips, the deflection's call and fb_fields').
     m_old: unused where inv_dt is 0 (any array of the grid's length).
     Returns (p, theta, h, rho, drho, eta, dlneta, etas, f, fh, fp, contact, m, open, dopen)."""
     n = p.shape[0]

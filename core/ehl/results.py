@@ -156,8 +156,8 @@ def step_outputs(p, F: Fields, st: Step, u1k: float, u2k: float, grid: Grid, lb:
 
 @kernel()
 def _step_sums(p, h_film, contact, etas, eta, w, area, inv_dx, u1, u2, u1k, u2k, mu_b, tau0, eyring):
-    """step_outputs' sums in one pass (a step's ~35 numpy calls cost 0.3-0.5 ms; the reference numpy
-    form is tests/ehl_reference.friction_forces_reference). dp/dx as np.gradient: central inside,
+    """step_outputs' sums in one pass (in numpy the friction sums were ~25 calls and 0.3 ms a step, the
+    summary about ten more; the reference numpy form is tests/ehl_reference.friction_forces_reference). dp/dx as np.gradient: central inside,
     one-sided at the ends."""
     n = p.shape[0]
     hc = CONTACT_FILM_M
