@@ -143,17 +143,23 @@ def test_fft_length_is_a_5_smooth_embedding_length():
 
 
 @pytest.mark.parametrize("tau", [1.0, 0.1, 0.0])
-@pytest.mark.parametrize("kl, m", [(4, 300), (9, 300), (9, 15)])
-def test_band_lu_with_threshold_pivoting_solves_its_band(tau, kl, m):
+@pytest.mark.parametrize("kl, m, half_empty", [(4, 300, False), (9, 300, False), (9, 300, True), (9, 15, False)])
+def test_band_lu_with_threshold_pivoting_solves_its_band(tau, kl, m, half_empty):
     # a band with weak diagonals in places (where partial pivoting exchanges rows): every threshold
     # solves A x = b to round-off; no exchange leaves U's upper bandwidth at ku (the solve's reach).
     # kl = 9 is the default preconditioner's (band_solve keeps its chains in registers), m = 15
-    # below that solve's smallest size
+    # below that solve's smallest size. half_empty: only |i - j| <= 4 outside a few stretches, as the
+    # distributive band away from gap nodes (the factor's multipliers end at a column's last nonzero)
     rng = np.random.default_rng(7)
     kv = 2 * kl
     A = np.zeros((m, m))
     for d in range(-kl, kl + 1):
         A += np.diag(rng.standard_normal(m - abs(d)), d)
+    if half_empty:
+        far = np.abs(np.subtract.outer(np.arange(m), np.arange(m))) > 4
+        stretch = np.zeros(m, bool)
+        stretch[40:52] = stretch[150:153] = stretch[290:] = True
+        A[far & ~(stretch[:, None] | stretch[None, :])] = 0.0
     A += np.diag(np.where(rng.random(m) < 0.2, 0.05, 6.0))
     AB = np.zeros((m, 3 * kl + 1))
     for c in range(m):

@@ -153,8 +153,14 @@ def band_factor(AB, m, kl, ku, ipiv, top, tau):
     only below it), so that the solve skips the zeros above. Returns U's upper bandwidth, ku while no
     row was exchanged, up to kl + ku after an exchange; -1 if singular.
     The inner loops run over contiguous row slices of AB: indexed as AB[c, o + r] they paid numba's
-    negative-index checks per entry and did not vectorise (2.2x slower, the same factors bit for bit)."""
+    negative-index checks per entry and did not vectorise (2.2x slower, the same factors bit for bit).
+    A column's multipliers end at its last nonzero entry (the distributive band is half empty away
+    from gap nodes: node distance Q in a band of 2 Q + 1 places); at kl = 9 a full column's nine stay
+    in scalars and U's columns are updated through flat unsigned offsets (1.24x on captured factors
+    at N 1024, the same factors)."""
     kv = ku + kl
+    rowlen = AB.shape[1]
+    flat = AB.reshape(AB.shape[0] * rowlen)
     for c in range(m):
         top[c] = c - ku if c > ku else 0
     ju = 0
@@ -186,16 +192,37 @@ def band_factor(AB, m, kl, ku, ipiv, top, tau):
                 cc[o + jp] = t
         piv = colj[kv]
         lj = colj[kv + 1:kv + 1 + km]
-        for r in range(km):
+        kj = km
+        while kj > 0 and lj[kj - 1] == 0.0:
+            kj -= 1
+        for r in range(kj):
             lj[r] /= piv
         colj[kv] = 1.0 / piv          # no later column reads it; the solve multiplies
-        for c in range(j + 1, ju + 1):
-            o = kv + j - c
-            cc = AB[c, o:o + km + 1]
-            u = cc[0]
-            if u != 0.0:
-                for r in range(km):
-                    cc[r + 1] -= lj[r] * u
+        if kj == 0:
+            continue
+        # row j of column c sits at flat c * rowlen + kv + j - c
+        if kj == 9:
+            l0, l1, l2, l3, l4, l5, l6, l7, l8 = lj[0], lj[1], lj[2], lj[3], lj[4], lj[5], lj[6], lj[7], lj[8]
+            for c in range(j + 1, ju + 1):
+                b = nb.uint64(c * (rowlen - 1) + kv + j)
+                u = flat[b]
+                if u != 0.0:
+                    flat[b + nb.uint64(1)] -= l0 * u
+                    flat[b + nb.uint64(2)] -= l1 * u
+                    flat[b + nb.uint64(3)] -= l2 * u
+                    flat[b + nb.uint64(4)] -= l3 * u
+                    flat[b + nb.uint64(5)] -= l4 * u
+                    flat[b + nb.uint64(6)] -= l5 * u
+                    flat[b + nb.uint64(7)] -= l6 * u
+                    flat[b + nb.uint64(8)] -= l7 * u
+                    flat[b + nb.uint64(9)] -= l8 * u
+        else:
+            for c in range(j + 1, ju + 1):
+                b = nb.uint64(c * (rowlen - 1) + kv + j)
+                u = flat[b]
+                if u != 0.0:
+                    for r in range(kj):
+                        flat[b + nb.uint64(r + 1)] -= lj[r] * u
     return reach
 
 
