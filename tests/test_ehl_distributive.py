@@ -516,6 +516,41 @@ def test_the_steady_start_tries_the_kernel_then_the_direct_solver(monkeypatch):
         assert np.max(np.abs(a - b)) <= 1e-4 * np.max(np.abs(b)), name
 
 
+def test_the_kept_preconditioner_serves_near_convergence_at_the_same_roots(monkeypatch):
+    # distributive_reuse_preconditioner keeps the last factored band for Newton steps after a step
+    # below REUSE_BELOW p_H with no branch change (the same Jacobian in GMRES, only its
+    # preconditioner older): from the same starts fewer factorisations than Newton steps, roots
+    # within the Newton tolerance of those built every step, and every step factors at least once
+    starts = []
+    step = dist.newton_step
+
+    def spy(S, p, h0, theta, st, where, max_iter, **kw):
+        if re.fullmatch(r"time step \d+ \(t = [^)]*\)", where):
+            starts.append((S, p.copy(), h0, theta.copy(), st, where))
+        return step(S, p, h0, theta, st, where, max_iter, **kw)
+    monkeypatch.setattr(dist, "newton_step", spy)
+    rough_window("distributive", grid_points=512, max_dx_m=1.5e-6)
+    monkeypatch.undo()
+    assert len(starts) >= 6
+    kept = 0
+    for S, p, h0, theta, st, where in starts:
+        home, out = S.tuning, {}
+        try:
+            for reuse in (True, False):
+                S.tuning = dataclasses.replace(home, distributive_reuse_preconditioner=reuse)
+                before = S.n_factor
+                res = dist.newton_step(S, p.copy(), h0, theta.copy(), st, where, 200)
+                out[reuse] = res, S.n_factor - before
+        finally:
+            S.tuning = home
+        ((pa, ha, _, ia, *_), fa), ((pb, hb, _, ib, *_), fb) = out[True], out[False]
+        assert fb == ib and 1 <= fa <= ia, where
+        kept += ia - fa
+        assert np.max(np.abs(pa - pb)) <= 2 * home.tol_dp * S.p_scale, where
+        assert abs(ha - hb) <= 1e-6 * abs(hb), where
+    assert kept > 0
+
+
 def test_eight_way_reductions_are_the_sums():
     # distributive_krylov.dot, total and scaled_norm add in eight partial sums (a sequential sum is a
     # chain of dependent additions): every length, including the tails below a multiple of eight,

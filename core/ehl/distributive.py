@@ -48,13 +48,19 @@ PIVOT_THRESHOLD = 0.1  # band LU: rows exchanged only where the diagonal is belo
 # the eliminated rows' particular part dp_part is nonzero only where a phi row has a residual (0-23
 # nodes a Newton step on the 3000 Hz engagement): its deflection from its columns up to this many
 DIRECT_DEFLECTION_MAX = 32
+# tuning.distributive_reuse_preconditioner: the last factored preconditioner serves the next Newton
+# step while the last step was below this (in p_H) and no node changed branch, at most
+# REUSE_MAX steps in a row (measured: the factor, its band and border are a quarter of a Newton step;
+# reused there, GMRES takes 1 % more iterations)
+REUSE_BELOW = 3e-2
+REUSE_MAX = 2
 
 
 @kernel(nogil=True)   # a whole time step: the ROS node's heartbeat thread runs meanwhile
 def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_dt, ur, us, dx, w, p_scale, h_scale,
                      max_iter, h_c, gap_scale, open_width, max_step, tol_dp, tol_load, line_search, nonmonotone,
                      eta0, ln_term, z, p0, rho0, tau0, project_contact_fill, project_fill_bound, band_q,
-                     monotone_from, rtol_max, error_estimate, work, stop_on_linear_failure=False):
+                     monotone_from, rtol_max, error_estimate, reuse_below, work, stop_on_linear_failure=False):
     """fischer_burmeister.fb_newton (the iteration of kernels_dense.fb_newton_dense: capped steps,
     backtracking over `line_search` trials with nonmonotone acceptance against the largest of the last
     `nonmonotone` merits, the fill-fraction projections, convergence on max|dp| / p_H, the step and the
@@ -65,12 +71,17 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     bounds the distance to the root, theta / (1 - theta) |step| < tol_dp, with no node changing branch
     in that step (the convergence test of Hairer & Wanner, Solving ODEs II, 2nd ed. 1996, IV.8: it
     saves the last Newton step, which only confirmed that the one before was small).
+    reuse_below: the last preconditioner (band, factor, border) serves a Newton step while the last
+    step was below this (p_H) and the gap-branch set is the one it was built for, up to REUSE_MAX
+    steps in a row; where GMRES does not converge with it, it is rebuilt and the step solved again.
+    0: built every Newton step.
     kern: K[|i - j|]; kf, nfft: its circulant spectrum (kernel_spectrum) and length; work: the arrays
     of distributive_krylov.workspace. stop_on_linear_failure: not converged as soon as one Newton
     step's GMRES does not converge (the band does not capture this system: the caller's direct
     solver will).
     Returns (converged, p, theta, h0, iterations, last max step, load error, field evaluations,
-    GMRES iterations, Newton steps whose GMRES did not converge); p and theta unclipped."""
+    GMRES iterations, Newton steps whose GMRES did not converge, preconditioner factorisations); p and
+    theta unclipped."""
     n = p.shape[0]
     hc = gap_scale * h_c
     ps, hs = p_scale, h_scale
@@ -93,6 +104,12 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
     pt, tt = np.empty(n), np.empty(n)
     Kx = np.empty(n)
     V, Z, H, AB_all, ipiv_all, top_all, KZ = work
+    # the preconditioner, kept for reuse: built for the gap set G_pc, age steps ago
+    n_factor, age = 0, 0
+    G_pc = np.empty(0, np.int64)
+    rs, pos, cl, cr = np.empty(1), np.empty(n, np.int64), np.empty(n), np.empty(n)
+    AB, ipiv, top = AB_all[:1], ipiv_all[:1], top_all[:1]
+    u, row, row_u = np.empty(1), np.empty(1), 0.0
     for it in range(max_iter):
         ap, ah, tsub, tdiag = fb_bands(p, h, f, fh, fp, rho, drho, mm, theta, op, dop, ur, inv_dt, dx, h_c)
         G, isgap, a1, b1, a_part, t_part = reduce_system(resid, da, db, gap)
@@ -103,32 +120,46 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
             dp_part[i] = ps * a_part[i]
         n_sys += deflect_sparse(dp_part, kern, kf, nfft, Kdp, DIRECT_DEFLECTION_MAX)
         rhs = reduced_rhs(resid, ap, ah, tsub, tdiag, dp_part, Kdp, t_part, G, da, hc, dxw)
-        # preconditioner
-        band_rows(ap, ah, kern, tsub, tdiag, a1, b1, ps, W, Jt)
-        rs = np.empty(m)
-        row_scales(ah, kern, tsub, tdiag, G, da, db, ps, hs, hc, dxw, Jt, W, rs)
-        elig, pos = distribution(b1, G, n)
-        cl, cr = distribution_weights(elig)
-        me = n + k
-        AB = AB_all[:me]
-        preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, band_q, cl, cr, pos, Jt, W, AB)
-        ipiv, top = ipiv_all[:me], top_all[:me]
-        if band_factor(AB, me, kl, kl, ipiv, top, PIVOT_THRESHOLD) < 0:
-            return False, p, theta, h0, it, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail + 1
-        u, row = border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos)
-        band_solve(AB, me, kl, kl, ipiv, top, u)
-        row_u = np.dot(row, u)
-        # inexact Newton: loose while the steps are large, tight near convergence
-        rtol = min(rtol_max, max(RTOL_MIN, 1e-2 * last))
-        d = np.empty(m)
-        gits, conv = gmres(rhs * rs, d, Kx, rtol, GMRES_MAX, GMRES_CYCLES, G, ap, ah, tsub, tdiag, a1, b1, da, db,
-                           ps, hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H, KZ)
-        n_gm += gits
-        n_sys += gits
+        reuse = (n_factor > 0 and last < reuse_below and age < REUSE_MAX and k == G_pc.shape[0]
+                 and np.array_equal(G, G_pc))
+        while True:
+            if reuse:
+                age += 1
+            else:
+                # the preconditioner
+                band_rows(ap, ah, kern, tsub, tdiag, a1, b1, ps, W, Jt)
+                rs = np.empty(m)
+                row_scales(ah, kern, tsub, tdiag, G, da, db, ps, hs, hc, dxw, Jt, W, rs)
+                elig, pos = distribution(b1, G, n)
+                cl, cr = distribution_weights(elig)
+                me = n + k
+                AB = AB_all[:me]
+                preconditioner_band(ah, kern, tsub, tdiag, b1, G, isgap, da, db, rs, ps, hc, band_q, cl, cr, pos, Jt,
+                                    W, AB)
+                ipiv, top = ipiv_all[:me], top_all[:me]
+                n_factor += 1
+                if band_factor(AB, me, kl, kl, ipiv, top, PIVOT_THRESHOLD) < 0:
+                    return False, p, theta, h0, it, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail + 1, n_factor
+                u, row = border(ah, b1, G, da, rs, hs, hc, ps, dxw, cl, cr, pos)
+                band_solve(AB, me, kl, kl, ipiv, top, u)
+                row_u = np.dot(row, u)
+                G_pc = G.copy()
+                age = 0
+            # inexact Newton: loose while the steps are large, tight near convergence
+            rtol = min(rtol_max, max(RTOL_MIN, 1e-2 * last))
+            d = np.empty(m)
+            gits, conv = gmres(rhs * rs, d, Kx, rtol, GMRES_MAX, GMRES_CYCLES, G, ap, ah, tsub, tdiag, a1, b1, da, db,
+                               ps, hs, hc, dxw, kf, nfft, rs, pos, cl, cr, AB, kl, ipiv, top, u, row, row_u, V, Z, H,
+                               KZ)
+            n_gm += gits
+            n_sys += gits
+            if conv or not reuse:
+                break
+            reuse = False        # GMRES did not converge on the kept preconditioner: a fresh one
         if not conv:
             n_fail += 1
             if stop_on_linear_failure:
-                return False, p, theta, h0, it + 1, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail
+                return False, p, theta, h0, it + 1, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail, n_factor
         dp, dth, rsm = expand_step(d, a1, b1, a_part, t_part, G, ps, rs)
         dh0 = d[m - 1] * hs
         # step control (as fb_newton_dense): the cap, then backtracking on the row-scaled merit
@@ -169,12 +200,12 @@ def fb_newton_krylov(p, h0, theta, kern, kf, nfft, parabola, rough, m_old, inv_d
         eload = abs(resid[2 * n])
         # a step from an unconverged linear solve is no evidence of convergence
         if conv and mx * lam < tol_dp and mx < 10.0 * tol_dp and eload < tol_load:
-            return True, p, theta, h0, it + 1, mx, eload, n_sys, n_gm, n_fail
+            return True, p, theta, h0, it + 1, mx, eload, n_sys, n_gm, n_fail, n_factor
         if error_estimate and conv and full and prev_full and mx < 0.5 * prev and eload < tol_load:
             rate = mx / prev
             if rate / (1.0 - rate) * mx < tol_dp and np.array_equal(gap, gap0):
-                return True, p, theta, h0, it + 1, mx, eload, n_sys, n_gm, n_fail
-    return False, p, theta, h0, max_iter, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail
+                return True, p, theta, h0, it + 1, mx, eload, n_sys, n_gm, n_fail, n_factor
+    return False, p, theta, h0, max_iter, mx, abs(resid[2 * n]), n_sys, n_gm, n_fail, n_factor
 
 
 # ---------------------------------------------------------------------------------------------
@@ -207,15 +238,16 @@ def newton_step(S, p, h0, theta, st, where: str, max_iter: int, globalisation=No
     m_old = st.m_old if st.inv_dt else parabola
     rtol_max, monotone_from, line_search = globalisation or (tu.distributive_rtol_max, tu.distributive_monotone_from,
                                                              tu.fb_line_search)
-    ok, p, theta, h0, its, mx, eload, n_sys, n_gm, n_fail = fb_newton_krylov(
+    ok, p, theta, h0, its, mx, eload, n_sys, n_gm, n_fail, n_factor = fb_newton_krylov(
         np.ascontiguousarray(p, dtype=float), float(h0), np.ascontiguousarray(theta, dtype=float), grid.kern, spec,
         int(grid.nfft), parabola, np.ascontiguousarray(st.rough, dtype=float), m_old, float(st.inv_dt), st.ur, st.us,
         grid.dx, st.w, S.p_scale, S.h_scale, int(max_iter), CONTACT_FILM_M, GAP_SCALE, S.open_width, tu.max_step,
         tu.tol_dp, tu.tol_load, int(line_search), tu.fb_nonmonotone, lb.eta0, lb.ln_term, lb.z, lb.p0, lb.rho0,
         lb.tau0, tu.fb_project_contact_fill, tu.fb_project_fill_bound, tu.distributive_band,
-        int(monotone_from), float(rtol_max), tu.distributive_error_estimate, work, bool(stop_on_linear_failure))
+        int(monotone_from), float(rtol_max), tu.distributive_error_estimate,
+        REUSE_BELOW if tu.distributive_reuse_preconditioner else 0.0, work, bool(stop_on_linear_failure))
     S.n_iter += its
-    S.n_factor += its
+    S.n_factor += n_factor
     S.n_gmres += n_gm
     S.n_fft += n_sys
     S.n_gmres_short += n_fail        # Newton steps whose GMRES did not converge (the step taken all the same)

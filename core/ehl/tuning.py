@@ -64,6 +64,9 @@ class EHLTuning:
     # "distributive": converged once the contraction bounds the distance to the root below tol_dp
     # (distributive.fb_newton_krylov), instead of after one more step that shows it
     distributive_error_estimate: bool = True
+    # "distributive": the last preconditioner serves the next Newton step near convergence
+    # (distributive.REUSE_BELOW, REUSE_MAX); False: built every Newton step
+    distributive_reuse_preconditioner: bool = True
     # time stepping
     max_split: int = 4                   # a failed step is retried as 2, 4, ..., 2**max_split substeps
     polish_splits: bool = True           # after a split, solve the unsplit step from the substeps' end
