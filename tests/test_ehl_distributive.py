@@ -452,10 +452,10 @@ def test_the_distributive_default_with_and_without_its_predictor_gives_the_same_
     assert np.max(np.abs(a.states.p_pa[on].astype(float) - b.states.p_pa[on].astype(float))) <= 1e-5 * a.p_max_pa.max()
 
 
-def test_the_contraction_test_stops_earlier_at_the_same_roots(monkeypatch):
-    # distributive_error_estimate only adds an exit (theta / (1 - theta) |step| < tol_dp, no branch
-    # change) to the same iteration: from the same starts it never stops later, on some steps sooner,
-    # and within tol_dp of the strict root
+@pytest.fixture(scope="module")
+def time_step_starts():
+    """The starts (S, p, h0, theta, st, where) that a rough window's time steps gave
+    distributive.newton_step."""
     starts = []
     step = dist.newton_step
 
@@ -463,24 +463,39 @@ def test_the_contraction_test_stops_earlier_at_the_same_roots(monkeypatch):
         if re.fullmatch(r"time step \d+ \(t = [^)]*\)", where):
             starts.append((S, p.copy(), h0, theta.copy(), st, where))
         return step(S, p, h0, theta, st, where, max_iter, **kw)
-    monkeypatch.setattr(dist, "newton_step", spy)
-    rough_window("distributive", grid_points=512, max_dx_m=1.5e-6)
-    monkeypatch.undo()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(dist, "newton_step", spy)
+        rough_window("distributive", grid_points=512, max_dx_m=1.5e-6)
     assert len(starts) >= 6
+    return starts
+
+
+def solve_start(start, **tuning):
+    """distributive.newton_step from a recorded start with the tuning changed -> (its result, the
+    preconditioner factorisations it took)."""
+    S, p, h0, theta, st, where = start
+    home, before = S.tuning, S.n_factor
+    S.tuning = dataclasses.replace(home, **tuning)
+    try:
+        out = dist.newton_step(S, p.copy(), h0, theta.copy(), st, where, 200)
+    finally:
+        S.tuning = home
+    return out, S.n_factor - before
+
+
+def test_the_contraction_test_stops_earlier_at_the_same_roots(time_step_starts):
+    # distributive_error_estimate only adds an exit (theta / (1 - theta) |step| < tol_dp, no branch
+    # change) to the same iteration: from the same starts it never stops later, on some steps sooner,
+    # and within tol_dp of the strict root
     saved = 0
-    for S, p, h0, theta, st, where in starts:
-        home, out = S.tuning, {}
-        try:
-            for est in (True, False):
-                S.tuning = dataclasses.replace(home, distributive_error_estimate=est)
-                out[est] = dist.newton_step(S, p.copy(), h0, theta.copy(), st, where, 200)
-        finally:
-            S.tuning = home
-        (pa, ha, _, ia, *_), (pb, hb, _, ib, *_) = out[True], out[False]
+    for start in time_step_starts:
+        S, where = start[0], start[-1]
+        ((pa, ha, _, ia, *_), _), ((pb, hb, _, ib, *_), _) = (solve_start(start, distributive_error_estimate=est)
+                                                            for est in (True, False))
         assert ia <= ib, where
         saved += ib - ia
         # the strict root is the estimate's iterate plus steps below tol_dp (1e-7 p_H) each
-        assert np.max(np.abs(pa - pb)) <= 2 * home.tol_dp * S.p_scale, where
+        assert np.max(np.abs(pa - pb)) <= 2 * S.tuning.tol_dp * S.p_scale, where
         assert abs(ha - hb) <= 1e-6 * abs(hb), where
     assert saved > 0
 
@@ -516,37 +531,19 @@ def test_the_steady_start_tries_the_kernel_then_the_direct_solver(monkeypatch):
         assert np.max(np.abs(a - b)) <= 1e-4 * np.max(np.abs(b)), name
 
 
-def test_the_kept_preconditioner_serves_near_convergence_at_the_same_roots(monkeypatch):
+def test_the_kept_preconditioner_serves_near_convergence_at_the_same_roots(time_step_starts):
     # distributive_reuse_preconditioner keeps the last factored band for Newton steps after a step
     # below REUSE_BELOW p_H with no branch change (the same Jacobian in GMRES, only its
     # preconditioner older): from the same starts fewer factorisations than Newton steps, roots
     # within the Newton tolerance of those built every step, and every step factors at least once
-    starts = []
-    step = dist.newton_step
-
-    def spy(S, p, h0, theta, st, where, max_iter, **kw):
-        if re.fullmatch(r"time step \d+ \(t = [^)]*\)", where):
-            starts.append((S, p.copy(), h0, theta.copy(), st, where))
-        return step(S, p, h0, theta, st, where, max_iter, **kw)
-    monkeypatch.setattr(dist, "newton_step", spy)
-    rough_window("distributive", grid_points=512, max_dx_m=1.5e-6)
-    monkeypatch.undo()
-    assert len(starts) >= 6
     kept = 0
-    for S, p, h0, theta, st, where in starts:
-        home, out = S.tuning, {}
-        try:
-            for reuse in (True, False):
-                S.tuning = dataclasses.replace(home, distributive_reuse_preconditioner=reuse)
-                before = S.n_factor
-                res = dist.newton_step(S, p.copy(), h0, theta.copy(), st, where, 200)
-                out[reuse] = res, S.n_factor - before
-        finally:
-            S.tuning = home
-        ((pa, ha, _, ia, *_), fa), ((pb, hb, _, ib, *_), fb) = out[True], out[False]
+    for start in time_step_starts:
+        S, where = start[0], start[-1]
+        ((pa, ha, _, ia, *_), fa), ((pb, hb, _, ib, *_), fb) = (
+            solve_start(start, distributive_reuse_preconditioner=reuse) for reuse in (True, False))
         assert fb == ib and 1 <= fa <= ia, where
         kept += ia - fa
-        assert np.max(np.abs(pa - pb)) <= 2 * home.tol_dp * S.p_scale, where
+        assert np.max(np.abs(pa - pb)) <= 2 * S.tuning.tol_dp * S.p_scale, where
         assert abs(ha - hb) <= 1e-6 * abs(hb), where
     assert kept > 0
 
