@@ -419,6 +419,38 @@ def _march(changes, tuning, travel=2.0):
     return out
 
 
+@pytest.mark.parametrize("last_step", ["given", "none", "zero"])
+@pytest.mark.parametrize("fit", [True, False])
+def test_the_extrapolated_start_kernel_is_the_numpy_formula(last_step, fit):
+    # kernels.extrapolated_start against extrapolate's formula in numpy (its former implementation):
+    # the same numbers, for a last step given, absent (the first extrapolation) and zero
+    from tribodyn.core.ehl import kernels as kn
+    rng = np.random.default_rng(11)
+    n = 300
+    pt, tt, lp, lt, gp, gt, bp, bt = (rng.random(n) for _ in range(8))
+    pt -= 0.3                                              # some predicted pressures clip at 0
+    tt += 0.5                                              # some fill fractions clip at 1
+    # a last step twice the change seen since, plus noise: weights near 1/2
+    given = (2.0 * (gp - bp) + 0.1 * rng.standard_normal(n), 2.0 * (gt - bt) + 0.1 * rng.standard_normal(n))
+    e = {"given": given, "none": (np.empty(0), np.empty(0)),
+         "zero": (np.zeros(n), np.zeros(n))}[last_step]
+    pe, te, sp, st, ap, at = kn.extrapolated_start(pt, tt, lp, lt, 2.7, gp, gt, bp, bt, e[0], e[1], fit)
+    ref_sp, ref_st = pt - fd.transport(lp, 2.7), tt - fd.transport(lt, 2.7)
+
+    def weight(got, base, ej):
+        ee = float(np.dot(ej, ej)) if ej.size else 0.0
+        return min(1.0, max(0.0, float(np.dot(got - base, ej)) / ee)) if ee > 0 else 0.0
+    ref_ap, ref_at = (weight(gp, bp, e[0]), weight(gt, bt, e[1])) if fit else (1.0, 1.0)
+    ref_pe, ref_te = np.maximum(pt + ref_ap * ref_sp, 0.0), np.clip(tt + ref_at * ref_st, 0.0, 1.0)
+    ref_pe[[0, -1]], ref_te[[0, -1]] = 0.0, 1.0
+    assert (ap, at) == (ref_ap, ref_at)
+    if last_step == "given" and fit:
+        assert 0.4 < ap < 0.6 and 0.4 < at < 0.6
+    for a, b in ((pe, ref_pe), (te, ref_te), (sp, ref_sp), (st, ref_st)):
+        assert np.array_equal(a, b)
+    assert np.any(pe == 0.0) and np.any(te == 1.0)
+
+
 def test_extrapolation_follows_a_persistent_change_and_ignores_a_random_one():
     # a change that persists in the frame moving with the surfaces is predicted (the fitted weight
     # is 1 from the third step on); an uncorrelated one leaves the carried state as it is

@@ -174,21 +174,19 @@ def extrapolate(S, p, theta, h0, pt, tt, travel_nodes):
     S.fb_history = hist
     if last is None or last["out"] is None or last["out"][0] is not p:
         return pt, tt, h0                  # no solved step before this one on the same path
-    tr = travel_nodes + last["travel"]
-    step = (pt - transport(last["p"], tr), tt - transport(last["theta"], tr), h0 - last["h0"])
-    hist["step"] = step
-    got = (p, last["out"][2].theta, last["out"][1])
-    alpha = [1.0] * 3
-    if S.tuning.fb_extrapolate_fit:
-        for j in range(3):
-            e = None if last["step"] is None else np.asarray(last["step"][j], dtype=float).ravel()
-            ee = 0.0 if e is None else float(np.dot(e, e))
-            alpha[j] = min(1.0, max(0.0, float(np.dot(np.ravel(got[j] - last["base"][j]), e)) / ee)) if ee > 0 else 0.0
-    pe = np.maximum(pt + alpha[0] * step[0], 0.0)
-    te = np.clip(tt + alpha[1] * step[1], 0.0, 1.0)
-    pe[0] = pe[-1] = 0.0
-    te[0] = te[-1] = 1.0
-    return pe, te, h0 + alpha[2] * step[2]
+    fit, e = bool(S.tuning.fb_extrapolate_fit), last["step"]
+    none = np.empty(0)
+    base_p, base_theta, base_h0 = last["base"]
+    pe, te, s_p, s_theta, _, _ = kern.extrapolated_start(
+        pt, tt, last["p"], last["theta"], float(travel_nodes + last["travel"]), p, last["out"][2].theta, base_p,
+        base_theta, none if e is None else e[0], none if e is None else e[1], fit)
+    s_h0 = h0 - last["h0"]
+    hist["step"] = (s_p, s_theta, s_h0)
+    a_h0 = 1.0
+    if fit:
+        e_h0 = 0.0 if e is None else e[2]
+        a_h0 = min(1.0, max(0.0, (last["out"][1] - base_h0) * e_h0 / (e_h0 * e_h0))) if e_h0 * e_h0 > 0 else 0.0
+    return pe, te, h0 + a_h0 * s_h0
 
 
 def on_distributive_path(S, krylov: bool) -> bool:

@@ -321,6 +321,36 @@ def transport(a, nodes):
 
 
 @kernel()
+def _fitted_weight(got, base, e):
+    """The least-squares weight of the last step e that would have predicted got from base, in
+    [0, 1]; 0 where e is empty or zero (numpy's dot: the same sums as the Python it replaces)."""
+    if e.shape[0] == 0:
+        return 0.0
+    ee = np.dot(e, e)
+    if not ee > 0.0:
+        return 0.0
+    return min(1.0, max(0.0, np.dot(got - base, e) / ee))
+
+
+@kernel()
+def extrapolated_start(pt, tt, last_p, last_theta, travel, got_p, got_theta, base_p, base_theta, e_p, e_theta, fit):
+    """fischer_burmeister.extrapolate's arrays in one call: the moving-frame steps s = (pt - T last_p,
+    tt - T last_theta), T the transport by `travel` nodes; their weights (fit: _fitted_weight of the
+    last step's e_p, e_theta against got - base; else 1); and the start pe = max(pt + a_p s_p, 0),
+    te = clip(tt + a_t s_t, 0, 1), the ends at 0 and 1. Returns (pe, te, s_p, s_t, a_p, a_t)."""
+    s_p = pt - transport(last_p, travel)
+    s_t = tt - transport(last_theta, travel)
+    a_p = _fitted_weight(got_p, base_p, e_p) if fit else 1.0
+    a_t = _fitted_weight(got_theta, base_theta, e_theta) if fit else 1.0
+    pe = np.maximum(pt + a_p * s_p, 0.0)
+    te = np.minimum(np.maximum(tt + a_t * s_t, 0.0), 1.0)
+    n = pe.shape[0]
+    pe[0] = pe[n - 1] = 0.0
+    te[0] = te[n - 1] = 1.0
+    return pe, te, s_p, s_t, a_p, a_t
+
+
+@kernel()
 def close_gaps(p, h0, parabola, rough, kern, kf, nfft, h_c, rounds):
     """The contact pressure dp >= 0 that brings the nodes below the contact film h_c back to it under
     p: the small elastic contact problem K_AA dp_A = h_c - h_A on the set A, re-formed up to `rounds`
