@@ -6,6 +6,7 @@ counts). Not a test: prints figures and ratios.
 
     python -m bench rough_replay
     TRIBODYN_BENCH_EVERY=10 TRIBODYN_BENCH_REPEAT=3 python -m bench rough_replay
+    TRIBODYN_BENCH_AGAINST=397d024 python -m bench rough_replay    # also another commit's kernel
 
 This machine's speed drifts by up to 2x within minutes, so whole-engagement runs
 (bench rough_engagement) cannot resolve a few percent; replaying the same kernel calls interleaved
@@ -13,12 +14,22 @@ can. Variants: the configured kernel; the preconditioner built every Newton step
 (tuning.distributive_reuse_preconditioner off); without the contraction test
 (tuning.distributive_error_estimate off). Printed a variant: ms a call, the ratio to the configured
 kernel, Newton and GMRES iterations and preconditioner factorisations a call, calls not converged,
-and the largest distance of its roots from the configured kernel's in p_H."""
+and the largest distance of its roots from the configured kernel's in p_H. TRIBODYN_BENCH_AGAINST=<rev>
+adds the step kernel of another commit (its core/ from `git archive`, imported as a package of its
+own, given the arguments its signature names) as one more variant: two commits compared on the same
+calls in one process."""
 from __future__ import annotations
 
+import importlib
 import inspect
+import io
 import os
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
+from pathlib import Path
 
 from tribodyn.core.threads import one_blas_thread
 
@@ -62,46 +73,72 @@ def record(every: int) -> list:
     return calls
 
 
+def kernel_of(rev: str, where: Path):
+    """distributive.fb_newton_krylov of commit rev: its core/ unpacked under `where` as the package
+    tribodyn_<rev>.core (core/ imports only relatively, so it runs beside this one)."""
+    root = Path(__file__).resolve().parent.parent
+    blob = subprocess.run(["git", "-C", str(root), "archive", rev, "core"], check=True, capture_output=True).stdout
+    pkg = where / f"tribodyn_{rev}"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
+        tar.extractall(pkg, filter="data")
+    sys.path.insert(0, str(where))
+    return importlib.import_module(f"tribodyn_{rev}.core.ehl.distributive").fb_newton_krylov
+
+
 def main():
     every = int(os.environ.get("TRIBODYN_BENCH_EVERY", "5"))
     repeat = int(os.environ.get("TRIBODYN_BENCH_REPEAT", "5"))
+    against = os.environ.get("TRIBODYN_BENCH_AGAINST", "")
     kernel = ehl_distributive.fb_newton_krylov
     names = list(inspect.signature(kernel.py_func).parameters)
     at = {name: names.index(name) for name in ("reuse_below", "error_estimate", "work", "p_scale", "band_q")}
+    variants = [(name, kernel, change) for name, change in VARIANTS]
+    tmp = tempfile.TemporaryDirectory()
+    if against:
+        variants.append((f"the kernel of {against}", kernel_of(against, Path(tmp.name)), {}))
     calls = record(every)
     n = calls[0][0].shape[0]
     work = workspace(n, ehl_distributive.GMRES_MAX, calls[0][at["band_q"]])
 
-    def run(args, change):
+    def run(args, fn, change):
         a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
         a[at["work"]] = work                   # one workspace: as the solver's, allocated once
         for name, value in change.items():
             a[at[name]] = value
-        return kernel(*a)
+        if fn is kernel:
+            return fn(*a)
+        # another commit's kernel: the arguments its signature names (a new one's absent there)
+        given = dict(zip(names, a))
+        return fn(*[given[p] for p in inspect.signature(fn.py_func).parameters if p in given])
 
-    for _, change in VARIANTS:               # compiled and warm before timing
-        run(calls[0], change)
-    nv = len(VARIANTS)
+    for _, fn, change in variants:           # compiled and warm before timing
+        run(calls[0], fn, change)
+    nv = len(variants)
     best = np.full((nv, len(calls)), np.inf)
-    out = [[None] * len(calls) for _ in VARIANTS]
+    out = [[None] * len(calls) for _ in variants]
     for r in range(repeat):
         for c, args in enumerate(calls):
             order = range(nv) if (r + c) % 2 == 0 else reversed(range(nv))
             for v in order:
                 t = time.perf_counter()
-                o = run(args, VARIANTS[v][1])
+                o = run(args, variants[v][1], variants[v][2])
                 best[v, c] = min(best[v, c], time.perf_counter() - t)
                 out[v][c] = o
         print(f"  replay {r + 1}/{repeat}", flush=True)
     p_scale = calls[0][at["p_scale"]]
     print(f"rough step kernel, {FREQUENCY_HZ:g} Hz, Rq {RQ_UM:g} um, N {n}: {len(calls)} recorded calls, min of {repeat}")
-    for v, (name, _) in enumerate(VARIANTS):
+    for v, (name, _, _) in enumerate(variants):
         o = out[v]
         dist = max(float(np.abs(a[1] - b[1]).max()) / p_scale for a, b in zip(o, out[0]))
+        # factorisations: the eleventh output (kernels before it factored once a Newton iteration)
+        factors = np.mean([x[10] if len(x) > 10 else x[4] for x in o])
         print(f"  {name}: {best[v].mean() * 1e3:.3f} ms a call ({best[0].sum() / best[v].sum():.3f}x the configured "
               f"kernel's speed); Newton {np.mean([x[4] for x in o]):.3f}, GMRES {np.mean([x[8] for x in o]):.1f}, "
-              f"factorisations {np.mean([x[10] for x in o]):.2f} a call; {sum(not x[0] for x in o)} not converged; "
+              f"factorisations {factors:.2f} a call; {sum(not x[0] for x in o)} not converged; "
               f"roots within {dist:.1e} p_H of the configured kernel's")
+    tmp.cleanup()
 
 
 if __name__ == "__main__":
