@@ -84,7 +84,19 @@ def kernel_of(rev: str, where: Path):
     with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
         tar.extractall(pkg, filter="data")
     sys.path.insert(0, str(where))
-    return importlib.import_module(f"tribodyn_{rev}.core.ehl.distributive").fb_newton_krylov
+    # its core configures numba's cache for its own sources on import (core/kernel_cache.py): keep
+    # that for its kernels, and give this core's kernels their own directory back afterwards
+    import numba
+    saved = {k: os.environ.get(k) for k in ("NUMBA_CACHE_DIR", "TRIBODYN_NUMBA_CACHE_BASE")}, numba.config.CACHE_DIR
+    try:
+        return importlib.import_module(f"tribodyn_{rev}.core.ehl.distributive").fb_newton_krylov
+    finally:
+        for k, v in saved[0].items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        numba.config.CACHE_DIR = saved[1]
 
 
 def main():
