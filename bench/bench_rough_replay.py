@@ -114,19 +114,20 @@ def main():
     n = calls[0][0].shape[0]
     work = workspace(n, ehl_distributive.GMRES_MAX, calls[0][at["band_q"]])
 
-    def run(args, fn, change):
+    # each variant's kernel arguments as indices into a recorded call (another commit's kernel takes
+    # those its signature names; a newer argument is absent there)
+    picks = [[names.index(q) for q in inspect.signature(fn.py_func).parameters if q in names] for _, fn, _ in variants]
+
+    def arguments(args, v):
+        """A fresh copy of the recorded call for variant v (the kernel writes into some arrays)."""
         a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
         a[at["work"]] = work                   # one workspace: as the solver's, allocated once
-        for name, value in change.items():
+        for name, value in variants[v][2].items():
             a[at[name]] = value
-        if fn is kernel:
-            return fn(*a)
-        # another commit's kernel: the arguments its signature names (a new one's absent there)
-        given = dict(zip(names, a))
-        return fn(*[given[p] for p in inspect.signature(fn.py_func).parameters if p in given])
+        return [a[i] for i in picks[v]]
 
-    for _, fn, change in variants:           # compiled and warm before timing
-        run(calls[0], fn, change)
+    for v, (_, fn, _) in enumerate(variants):    # compiled and warm before timing
+        fn(*arguments(calls[0], v))
     nv = len(variants)
     best = np.full((nv, len(calls)), np.inf)
     out = [[None] * len(calls) for _ in variants]
@@ -134,8 +135,9 @@ def main():
         for c, args in enumerate(calls):
             order = range(nv) if (r + c) % 2 == 0 else reversed(range(nv))
             for v in order:
+                a = arguments(args, v)
                 t = time.perf_counter()
-                o = run(args, variants[v][1], variants[v][2])
+                o = variants[v][1](*a)
                 best[v, c] = min(best[v, c], time.perf_counter() - t)
                 out[v][c] = o
         print(f"  replay {r + 1}/{repeat}", flush=True)
