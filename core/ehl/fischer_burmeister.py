@@ -183,9 +183,9 @@ def extrapolate(S, p, theta, h0, pt, tt, travel_nodes):
     s_h0 = h0 - last["h0"]
     hist["step"] = (s_p, s_theta, s_h0)
     a_h0 = 1.0
-    if fit:
-        e_h0 = 0.0 if e is None else e[2]
-        a_h0 = min(1.0, max(0.0, (last["out"][1] - base_h0) * e_h0 / (e_h0 * e_h0))) if e_h0 * e_h0 > 0 else 0.0
+    if fit:                                # the scalar h0 by the arrays' formula
+        a_h0 = kern.fitted_weight(np.array([last["out"][1]]), np.array([base_h0]),
+                                   none if e is None else np.array([e[2]]))
     return pe, te, h0 + a_h0 * s_h0
 
 

@@ -321,7 +321,7 @@ def transport(a, nodes):
 
 
 @kernel()
-def _fitted_weight(got, base, e):
+def fitted_weight(got, base, e):
     """The least-squares weight of the last step e that would have predicted got from base, in
     [0, 1]; 0 where e is empty or zero (numpy's dot: the same sums as the Python it replaces)."""
     if e.shape[0] == 0:
@@ -335,13 +335,13 @@ def _fitted_weight(got, base, e):
 @kernel()
 def extrapolated_start(pt, tt, last_p, last_theta, travel, got_p, got_theta, base_p, base_theta, e_p, e_theta, fit):
     """fischer_burmeister.extrapolate's arrays in one call: the moving-frame steps s = (pt - T last_p,
-    tt - T last_theta), T the transport by `travel` nodes; their weights (fit: _fitted_weight of the
+    tt - T last_theta), T the transport by `travel` nodes; their weights (fit: fitted_weight of the
     last step's e_p, e_theta against got - base; else 1); and the start pe = max(pt + a_p s_p, 0),
     te = clip(tt + a_t s_t, 0, 1), the ends at 0 and 1. Returns (pe, te, s_p, s_t, a_p, a_t)."""
     s_p = pt - transport(last_p, travel)
     s_t = tt - transport(last_theta, travel)
-    a_p = _fitted_weight(got_p, base_p, e_p) if fit else 1.0
-    a_t = _fitted_weight(got_theta, base_theta, e_theta) if fit else 1.0
+    a_p = fitted_weight(got_p, base_p, e_p) if fit else 1.0
+    a_t = fitted_weight(got_theta, base_theta, e_theta) if fit else 1.0
     pe = np.maximum(pt + a_p * s_p, 0.0)
     te = np.minimum(np.maximum(tt + a_t * s_t, 0.0), 1.0)
     n = pe.shape[0]
